@@ -20,10 +20,10 @@ import time
 
 import numpy as np
 
-from continuation import ANMContinuer, ANMOptions, ConvergenceError, solve
-from continuation.singular import (continue_singular, kernel_analysis, least_squares_corrector,
+from flexkin.continuation import ANMContinuer, ANMOptions, ConvergenceError, solve
+from flexkin.continuation.singular import (continue_singular, kernel_analysis, least_squares_corrector,
                                    singular_curve_problem, solve_singular)
-from models import ThreeUS, circle
+from flexkin.models import ThreeUS, circle
 
 TWO_PI = 2.0 * np.pi
 

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from models import ThreeUS, screw_motion_branches, vertical
+from flexkin.models import ThreeUS, screw_motion_branches, vertical
 
 R = 10.0
 ALPHA = np.pi / 2

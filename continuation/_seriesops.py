@@ -17,6 +17,7 @@ import numpy as np
 
 from . import _kernels as K
 from .errors import TaylorDomainError
+from ..errors import InputTypeError
 
 # integer exponents up to this size use repeated squaring (valid for any sign
 # of the base, O(log n) nodes); larger ones use the real power
@@ -277,7 +278,7 @@ class SeriesOps:
         return self._unary(K.POW, p) if self._constant_term() > 0 else -((-self)._unary(K.POW, p))
 
     def _constant_term(self) -> float:  # pragma: no cover - abstract
-        raise TypeError("the constant term of this object is not known")
+        raise InputTypeError("the constant term of this object is not known")
 
     # --- numpy interoperability -------------------------------------------------
     _UFUNCS = {
@@ -308,7 +309,7 @@ class SeriesOps:
             return NotImplemented
         name = self._UFUNCS.get(ufunc.__name__)
         if name is None:
-            raise TypeError(
+            raise InputTypeError(
                 f"numpy function `{ufunc.__name__}` is not supported on Taylor series "
                 f"(supported: {', '.join(sorted(self._UFUNCS))})")
         if any(isinstance(x, np.ndarray) and x.ndim > 0 for x in inputs):
@@ -322,19 +323,19 @@ class SeriesOps:
         return getattr(b, self._REFLECTED[ufunc.__name__])(a)
 
     def __float__(self):
-        raise TypeError(
+        raise InputTypeError(
             "a Taylor series/traced value cannot be converted to float: write the function "
             "with numpy functions (np.sin, np.sqrt, ...) and operators, not math.* or float()")
 
     def _unordered(self, other):
-        raise TypeError(
+        raise InputTypeError(
             "Taylor series/traced values cannot be compared with <, <=, >, >=: a residual "
             "must not branch on its inputs (write it with analytic numpy functions)")
 
     __lt__ = __le__ = __gt__ = __ge__ = _unordered
 
     def __bool__(self):
-        raise TypeError(
+        raise InputTypeError(
             "a Taylor series/traced value has no truth value: a residual must not branch on "
             "its inputs (write it with analytic numpy functions)")
 

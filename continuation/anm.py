@@ -32,16 +32,17 @@ from .bifurcation import (analyze_point, bordered_det_sign, clean_series, locate
 from .branch import Branch, Counters, Segment, SpecialPoint, Termination
 from .errors import ConvergenceError, SingularJacobianError, TaylorDomainError
 from .problem import Problem, solve
+from ..errors import InputError, InputTypeError
 
-log = logging.getLogger("continuation")
+log = logging.getLogger("flexkin.continuation")
 
 
 def _real(name, v, *, positive=False, allow_inf=False):
     if isinstance(v, bool) or not isinstance(v, numbers.Real) or math.isnan(v) \
             or (not allow_inf and math.isinf(v)):
-        raise ValueError(f"`{name}` must be a {'positive ' if positive else ''}finite number, got {v!r}")
+        raise InputError(f"`{name}` must be a {'positive ' if positive else ''}finite number, got {v!r}")
     if positive and not v > 0:
-        raise ValueError(f"`{name}` must be > 0, got {v!r}")
+        raise InputError(f"`{name}` must be > 0, got {v!r}")
     return float(v)
 
 
@@ -98,44 +99,44 @@ class ANMOptions:
 
     def __post_init__(self):
         if self.bifurcations not in ("record", "stop", "off"):
-            raise ValueError(f"`bifurcations` must be 'record', 'stop' or 'off', got {self.bifurcations!r}")
+            raise InputError(f"`bifurcations` must be 'record', 'stop' or 'off', got {self.bifurcations!r}")
         o = self.order
         if isinstance(o, bool) or not isinstance(o, (int, np.integer)) or o < 2:
-            raise ValueError(f"`order` must be an integer >= 2, got {o!r}")
+            raise InputError(f"`order` must be an integer >= 2, got {o!r}")
         _real("eps", self.eps, positive=True)
         _real("tol", self.tol, positive=True)
         ms = self.max_steps
         if isinstance(ms, bool) or not isinstance(ms, (int, np.integer)) or ms < 1:
-            raise ValueError(f"`max_steps` must be an integer >= 1, got {ms!r}")
+            raise InputError(f"`max_steps` must be an integer >= 1, got {ms!r}")
         mn = self.max_newton
         if isinstance(mn, bool) or not isinstance(mn, (int, np.integer)) or mn < 1:
-            raise ValueError(f"`max_newton` must be an integer >= 1, got {mn!r}")
+            raise InputError(f"`max_newton` must be an integer >= 1, got {mn!r}")
         _real("max_step", self.max_step, positive=True)
         _real("min_step", self.min_step, positive=True)
         if self.min_step >= self.max_step:
-            raise ValueError(f"`min_step` must be < `max_step`, got {self.min_step} >= {self.max_step}")
+            raise InputError(f"`min_step` must be < `max_step`, got {self.min_step} >= {self.max_step}")
         if self.closed_tol is None:
             object.__setattr__(self, "closed_tol", max(1e-6, 10.0 * float(self.eps)))
         _real("closed_tol", self.closed_tol, positive=True)
         if not (isinstance(self.collapse, (int, float)) and 0 <= self.collapse < 1):
-            raise ValueError(f"`collapse` must be a number in [0, 1), got {self.collapse!r}")
+            raise InputError(f"`collapse` must be a number in [0, 1), got {self.collapse!r}")
         if self.lam_range is not None:
             lr = tuple(self.lam_range)
             if len(lr) != 2:
-                raise ValueError(f"`lam_range` must be a pair (lo, hi), got {self.lam_range!r}")
+                raise InputError(f"`lam_range` must be a pair (lo, hi), got {self.lam_range!r}")
             lo = _real("lam_range[0]", lr[0], allow_inf=True)
             hi = _real("lam_range[1]", lr[1], allow_inf=True)
             if not lo < hi:
-                raise ValueError(f"`lam_range` must satisfy lo < hi, got {self.lam_range!r}")
+                raise InputError(f"`lam_range` must satisfy lo < hi, got {self.lam_range!r}")
             object.__setattr__(self, "lam_range", (lo, hi))
         if self.box is not None:
             if len(self.box) != 2:
-                raise ValueError(f"`box` must be a pair (lower, upper), got {self.box!r}")
+                raise InputError(f"`box` must be a pair (lower, upper), got {self.box!r}")
             lo = np.asarray(self.box[0], dtype=float)
             hi = np.asarray(self.box[1], dtype=float)
             if lo.shape != hi.shape or lo.ndim != 1 or np.any(np.isnan(lo)) or np.any(np.isnan(hi)) \
                     or np.any(lo >= hi):
-                raise ValueError(f"`box` must be two 1-D arrays of the same size with lower < upper, "
+                raise InputError(f"`box` must be two 1-D arrays of the same size with lower < upper, "
                                  f"got {self.box!r}")
             object.__setattr__(self, "box", (tuple(lo.tolist()), tuple(hi.tolist())))
 
@@ -262,9 +263,9 @@ class ANMContinuer:
     def __init__(self, problem: Problem, u0, lam0, direction=1, options: ANMOptions | None = None,
                  tangent=None, correct_start=True):
         if not isinstance(problem, Problem):
-            raise TypeError(f"`problem` must be a continuation.Problem, got {type(problem).__name__}")
+            raise InputTypeError(f"`problem` must be a continuation.Problem, got {type(problem).__name__}")
         if direction not in (1, -1):
-            raise ValueError(f"`direction` must be +1 or -1, got {direction!r}")
+            raise InputError(f"`direction` must be +1 or -1, got {direction!r}")
         self.problem = problem
         self.options = options or ANMOptions()
         self.direction = direction
@@ -278,7 +279,7 @@ class ANMContinuer:
         else:
             t = np.asarray(tangent, dtype=float).copy()
             if t.shape != U.shape or not np.all(np.isfinite(t)) or np.linalg.norm(t) == 0:
-                raise ValueError(f"`tangent` must be a nonzero finite vector of size {U.size}")
+                raise InputError(f"`tangent` must be a nonzero finite vector of size {U.size}")
             t /= np.linalg.norm(t)
         self.start = U.copy()
         self.state = ContState(U.copy(), t)
@@ -286,7 +287,7 @@ class ANMContinuer:
         self._probe = _Workspace(problem, 2)  # for determinant probes inside segments
         self.segments: list[Segment] = []
         if opts.box is not None and len(opts.box[0]) != problem.n:
-            raise ValueError(f"`box` bounds must have n = {problem.n} entries, got {len(opts.box[0])}")
+            raise InputError(f"`box` bounds must have n = {problem.n} entries, got {len(opts.box[0])}")
         self._box = None if opts.box is None else (np.asarray(opts.box[0]), np.asarray(opts.box[1]))
         self.bifurcations: list[SpecialPoint] = []
         self._det_sign = 0
@@ -762,7 +763,7 @@ def continue_branch(problem: Problem, u0, lam0, direction=1, *, order=20, eps=1e
                       box=box, **kwargs)
     for g in events:
         if not callable(g):
-            raise TypeError(f"`events` must be callables g(u, lam), got {type(g).__name__}")
+            raise InputTypeError(f"`events` must be callables g(u, lam), got {type(g).__name__}")
     cont = ANMContinuer(problem, u0, lam0, direction, opts, tangent=tangent)
     cont.run(callback)
     return cont.branch(events)

@@ -11,6 +11,7 @@ import numpy as np
 
 from . import _kernels as K
 from .tape import Tape, trace
+from ..errors import InputError
 
 
 class Termination(str, Enum):
@@ -204,7 +205,7 @@ class Branch:
         self.problem = problem
         if names is None:
             if problem is None:
-                raise ValueError("a Branch without a problem needs `names`")
+                raise InputError("a Branch without a problem needs `names`")
             names = problem.names
         self.names = tuple(names)
         self.n = len(self.names) - 1
@@ -260,10 +261,10 @@ class Branch:
     def __call__(self, s):
         """``U(s)`` for arc-length ``s`` (scalar -> (n+1,), array (p,) -> (p, n+1))."""
         if not self.segments:
-            raise ValueError("the branch has no segments")
+            raise InputError("the branch has no segments")
         s = np.asarray(s, dtype=float)
         if np.any(~np.isfinite(s)) or np.any(s < -1e-12) or np.any(s > self.length * (1 + 1e-12) + 1e-12):
-            raise ValueError(f"`s` must lie in [0, {self.length:.6g}], got {s}")
+            raise InputError(f"`s` must lie in [0, {self.length:.6g}], got {s}")
         flat = np.atleast_1d(s)
         idx = self._locate_s(flat)
         out = np.empty((flat.size, self.n + 1))
@@ -304,7 +305,7 @@ class Branch:
         """
         lam = float(lam)
         if not np.isfinite(lam):
-            raise ValueError(f"`lam` must be finite, got {lam}")
+            raise InputError(f"`lam` must be finite, got {lam}")
         found: list[float] = []
         for seg in self.segments:
             p = seg.coeffs[:, -1].copy()
@@ -393,7 +394,7 @@ class Branch:
         """
         m = self.n + 1
         if not -m <= component < m:
-            raise ValueError(f"`component` must be in [{-m}, {m - 1}], got {component}")
+            raise InputError(f"`component` must be in [{-m}, {m - 1}], got {component}")
 
         def dcomp(coeffs):
             c = coeffs[:, component]
@@ -422,7 +423,7 @@ class Branch:
 
     def _need_problem(self, what):
         if self.problem is None:
-            raise ValueError(f"`{what}` needs the branch's problem (this branch was loaded "
+            raise InputError(f"`{what}` needs the branch's problem (this branch was loaded "
                              "without one: pass `problem=` to Diagram.load)")
 
     @cached_property
@@ -439,7 +440,7 @@ class Branch:
         n = self.problem.n
         tape: Tape = trace(g, n + 1, call=lambda x: g(x[:-1], x[-1]))
         if tape.n_out != 1:
-            raise ValueError(f"`g` must return one value, got {tape.n_out}")
+            raise InputError(f"`g` must return one value, got {tape.n_out}")
 
         def gs(coeffs):
             return tape.series(coeffs)[:, 0]

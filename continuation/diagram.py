@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .branch import Branch, Counters, Segment, SpecialPoint, Termination
+from ..errors import InputError
 
 FORMAT = "flexkin-diagram/1"
 
@@ -262,7 +263,7 @@ class Diagram:
     @classmethod
     def from_dict(cls, d, problem=None) -> "Diagram":
         if d.get("format") != FORMAT:
-            raise ValueError(f"not a flexkin diagram (format {d.get('format')!r}, expected {FORMAT!r})")
+            raise InputError(f"not a flexkin diagram (format {d.get('format')!r}, expected {FORMAT!r})")
         dg = cls(d["names"], problem=problem, meta=d["meta"], periods=d["periods"])
         dg.points = [DiagramPoint.from_dict(p) for p in d["points"]]
         dg.branches = [_branch_from_dict(b, len(dg.names), problem) for b in d["branches"]]
@@ -279,7 +280,7 @@ class Diagram:
         ``tol`` are identified, and a branch of ``other`` is dropped when one of
         ``self`` has the same end points and passes through its midpoint."""
         if tuple(other.names) != self.names:
-            raise ValueError(f"cannot merge diagrams of different unknowns: {self.names} vs {other.names}")
+            raise InputError(f"cannot merge diagrams of different unknowns: {self.names} vs {other.names}")
         out = Diagram.from_dict(self.to_dict(), self.problem)
         idmap = {}
         for p in other.points:

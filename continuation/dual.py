@@ -64,6 +64,7 @@ from . import _kernels as K
 from ._seriesops import SeriesOps, _is_real
 from .errors import TaylorDomainError
 from .tape import Tape, trace
+from ..errors import InputTypeError
 
 __all__ = ["Dual", "jvp_tape", "value_part", "deriv_part"]
 
@@ -179,7 +180,7 @@ def _v_unary(op, x, p=0.0):
         if x == 0.0:
             raise _domain(op)
         return math.copysign(abs(x) ** (1.0 / 3.0), x)
-    raise TypeError(f"unary opcode {op} ({K.OP_NAMES.get(op, '?')}) is not a dual primitive")
+    raise InputTypeError(f"unary opcode {op} ({K.OP_NAMES.get(op, '?')}) is not a dual primitive")
 
 
 def _v_binary(op, x, y):
@@ -206,7 +207,7 @@ def _v_binary(op, x, y):
         return math.asin(x) if op == K.ASIN else math.acos(x)
     if op == K.ATAN:
         return math.atan(x)
-    raise TypeError(f"binary opcode {op} ({K.OP_NAMES.get(op, '?')}) is not a dual primitive")
+    raise InputTypeError(f"binary opcode {op} ({K.OP_NAMES.get(op, '?')}) is not a dual primitive")
 
 
 def _v_atan2(y, x, q):
@@ -236,7 +237,7 @@ def _v_pair(op, x):
     if op == K.TANH:
         t = math.tanh(x)
         return t, 1.0 - t * t
-    raise TypeError(f"pair opcode {op} ({K.OP_NAMES.get(op, '?')}) is not a dual primitive")
+    raise InputTypeError(f"pair opcode {op} ({K.OP_NAMES.get(op, '?')}) is not a dual primitive")
 
 
 class Dual(SeriesOps):
@@ -317,7 +318,7 @@ class Dual(SeriesOps):
         elif op == _CBRT:   # y' = y dx / (3 x)
             dy = _scale(_div(_mul(y, dx), x), 1.0 / 3.0)
         else:  # pragma: no cover - _v_unary already rejected it
-            raise TypeError(op)
+            raise InputTypeError(op)
         return Dual(y, dy)
 
     def _binary(self, op, other):
@@ -341,12 +342,12 @@ class Dual(SeriesOps):
         elif op == K.ATAN:   # other = 1 + x^2
             dy = _div(dx, z)
         else:  # pragma: no cover
-            raise TypeError(op)
+            raise InputTypeError(op)
         return Dual(y, dy)
 
     def _ternary(self, op, b, c):
         if op != K.ATAN2:
-            raise TypeError(f"ternary opcode {op} is not a dual primitive")
+            raise InputTypeError(f"ternary opcode {op} is not a dual primitive")
         b = b if isinstance(b, Dual) else Dual(b, 0.0)
         c = c if isinstance(c, Dual) else Dual(c, 0.0)
         yv, dyv = self.value, self.deriv
@@ -368,7 +369,7 @@ class Dual(SeriesOps):
         if op == K.TANH:  # b = 1 - a^2, a' = b dx, b' = -2 a a'
             da = _mul(b, dx)
             return Dual(a, da), Dual(b, _scale(_mul(a, da), -2.0))
-        raise TypeError(op)  # pragma: no cover
+        raise InputTypeError(op)  # pragma: no cover
 
 
 def value_part(y):

@@ -16,8 +16,9 @@ from .diagram import Diagram
 from .errors import ConvergenceError, SingularJacobianError
 from .explore_singular import explore_singular, is_singular_start
 from .problem import Problem, solve
+from ..errors import InputError, InputTypeError
 
-log = logging.getLogger("continuation")
+log = logging.getLogger("flexkin.continuation")
 
 _BIF_KINDS = ("simple bifurcation", "multiple bifurcation", "bifurcation (unconfirmed rank)")
 
@@ -90,13 +91,13 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
         ``meta["pending"]`` the rays left unexplored when the budget ran out.
     """
     if not isinstance(problem, Problem):
-        raise TypeError(f"`problem` must be a continuation.Problem, got {type(problem).__name__}")
+        raise InputTypeError(f"`problem` must be a continuation.Problem, got {type(problem).__name__}")
     if isinstance(max_branches, bool) or not isinstance(max_branches, int) or max_branches < 1:
-        raise ValueError(f"`max_branches` must be an integer >= 1, got {max_branches!r}")
+        raise InputError(f"`max_branches` must be an integer >= 1, got {max_branches!r}")
     if not (isinstance(delta, (int, float)) and 0 < delta < 1):
-        raise ValueError(f"`delta` must be a number in (0, 1), got {delta!r}")
+        raise InputError(f"`delta` must be a number in (0, 1), got {delta!r}")
     if singular not in ("auto", True, False):
-        raise ValueError(f"`singular` must be 'auto', True or False, got {singular!r}")
+        raise InputError(f"`singular` must be 'auto', True or False, got {singular!r}")
     opts = ANMOptions(lam_range=lam_range, box=box, bifurcations="stop", **anm_options)
     if singular == "auto":
         try:

@@ -24,8 +24,9 @@ from .diagram import Diagram
 from .errors import ConvergenceError
 from .problem import Problem
 from .singular import SingularCurveProblem, continue_singular, kernel_analysis, solve_singular
+from ..errors import InputError
 
-log = logging.getLogger("continuation")
+log = logging.getLogger("flexkin.continuation")
 
 
 def is_singular_start(problem: Problem, U, rtol: float = 1e-8) -> bool:
@@ -84,7 +85,7 @@ def explore_singular(problem: Problem, u0, lam0, *, max_curves: int = 64, delta:
         ``info["singular_curves"] = True``.
     """
     if isinstance(max_curves, bool) or not isinstance(max_curves, int) or max_curves < 1:
-        raise ValueError(f"`max_curves` must be an integer >= 1, got {max_curves!r}")
+        raise InputError(f"`max_curves` must be an integer >= 1, got {max_curves!r}")
     sol = solve_singular(problem, float(lam0), u0, presolve=20)
     wrap = problem.wrap
     dg = Diagram(problem.names, problem, meta={

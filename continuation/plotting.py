@@ -9,6 +9,7 @@ from __future__ import annotations
 import numbers
 
 import numpy as np
+from ..errors import InputError
 
 __all__ = ["plot_branch"]
 
@@ -43,13 +44,13 @@ def _component_index(problem, c) -> int:
         try:
             return problem.state_names.index(c)
         except ValueError:
-            raise ValueError(f"unknown component {c!r}; the state components are "
+            raise InputError(f"unknown component {c!r}; the state components are "
                              f"{', '.join(problem.state_names)}") from None
     if isinstance(c, bool) or not isinstance(c, (numbers.Integral, np.integer)):
-        raise ValueError(f"a component must be a state name or an index, got {c!r}")
+        raise InputError(f"a component must be a state name or an index, got {c!r}")
     c = int(c)
     if not -n <= c < n:
-        raise ValueError(f"component index must be in [{-n}, {n - 1}], got {c}")
+        raise InputError(f"component index must be in [{-n}, {n - 1}], got {c}")
     return c % n
 
 
@@ -118,7 +119,7 @@ def plot_branch(branch, ax=None, components=None, shift=None, mark_special=True,
             components = [components]
         idx = [_component_index(problem, c) for c in components]
         if not idx:
-            raise ValueError("`components` must not be empty")
+            raise InputError("`components` must not be empty")
 
     shifts = np.zeros(len(idx))
     if shift is not None:
@@ -130,16 +131,16 @@ def plot_branch(branch, ax=None, components=None, shift=None, mark_special=True,
         else:
             shifts = np.asarray(shift, dtype=float).reshape(-1)
             if shifts.shape != (len(idx),):
-                raise ValueError(f"`shift` must have one value per plotted component "
+                raise InputError(f"`shift` must have one value per plotted component "
                                  f"({len(idx)}), got {shifts.size}")
         if not np.all(np.isfinite(shifts)):
-            raise ValueError(f"`shift` values must be finite, got {shifts.tolist()}")
+            raise InputError(f"`shift` values must be finite, got {shifts.tolist()}")
 
     if samples is None:
         samples = max(400, 40 * len(branch))
     if isinstance(samples, bool) or not isinstance(samples, (numbers.Integral, np.integer)) \
             or samples < 2:
-        raise ValueError(f"`samples` must be an integer >= 2, got {samples!r}")
+        raise InputError(f"`samples` must be an integer >= 2, got {samples!r}")
 
     if ax is None:
         from matplotlib.figure import Figure

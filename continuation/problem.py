@@ -10,18 +10,19 @@ import numpy as np
 from . import _kernels as K
 from .errors import ConvergenceError, SingularJacobianError
 from .tape import Tape, trace
+from ..errors import InputError, InputTypeError
 
 
 def _check_int(name, value, minimum):
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"`{name}` must be an integer >= {minimum}, got {value!r}")
+        raise InputError(f"`{name}` must be an integer >= {minimum}, got {value!r}")
     return int(value)
 
 
 def _check_positive(name, value):
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not np.isfinite(value) \
             or value <= 0:
-        raise ValueError(f"`{name}` must be a finite number > 0, got {value!r}")
+        raise InputError(f"`{name}` must be a finite number > 0, got {value!r}")
     return float(value)
 
 
@@ -64,14 +65,14 @@ class Problem:
     def __init__(self, residual, n, *, lam_name="lam", state_names=None, params=None, name=None,
                  periods=None, _tape=None):
         if not callable(residual):
-            raise TypeError(f"`residual` must be callable, got {type(residual).__name__}")
+            raise InputTypeError(f"`residual` must be callable, got {type(residual).__name__}")
         self.n = _check_int("n", n, 1)
         self.lam_name = str(lam_name)
         if state_names is None:
             state_names = tuple(f"u{i}" for i in range(self.n))
         state_names = tuple(str(s) for s in state_names)
         if len(state_names) != self.n:
-            raise ValueError(f"`state_names` must have n = {self.n} names, got {len(state_names)}")
+            raise InputError(f"`state_names` must have n = {self.n} names, got {len(state_names)}")
         self.state_names = state_names
         self.params = MappingProxyType(dict(params or {}))
         self.name = name or getattr(residual, "__name__", "problem")
@@ -80,13 +81,13 @@ class Problem:
             periods = [None] * (self.n + 1)
         periods = list(periods)
         if len(periods) != self.n + 1:
-            raise ValueError(f"`periods` must have n + 1 = {self.n + 1} entries, got {len(periods)}")
+            raise InputError(f"`periods` must have n + 1 = {self.n + 1} entries, got {len(periods)}")
         per = np.zeros(self.n + 1)
         for j, p in enumerate(periods):
             if p is None or p == 0:
                 continue
             if isinstance(p, bool) or not isinstance(p, numbers.Real) or not np.isfinite(p) or p <= 0:
-                raise ValueError(f"`periods[{j}]` must be None or a finite number > 0, got {p!r}")
+                raise InputError(f"`periods[{j}]` must be None or a finite number > 0, got {p!r}")
             per[j] = float(p)
         self.periods = per
         if _tape is None:  # (a ready tape is passed by derived problems that patch constants)
@@ -94,7 +95,7 @@ class Problem:
         else:
             tape = _tape
         if tape.n_out != self.n:
-            raise ValueError(f"`residual` must return n = {self.n} values, got {tape.n_out}")
+            raise InputError(f"`residual` must return n = {self.n} values, got {tape.n_out}")
         self.tape: Tape = tape
         self._T = np.zeros((tape.n_nodes, 2))
         self._G = np.zeros((tape.n_nodes, self.n + 1))
@@ -120,12 +121,12 @@ class Problem:
     def _U(self, u, lam):
         u = np.asarray(u, dtype=float).reshape(-1)
         if u.shape != (self.n,):
-            raise ValueError(f"`u` must have shape ({self.n},), got {u.shape}")
+            raise InputError(f"`u` must have shape ({self.n},), got {u.shape}")
         if not np.all(np.isfinite(u)):
-            raise ValueError(f"`u` must be finite, got {u}")
+            raise InputError(f"`u` must be finite, got {u}")
         lam = float(lam)
         if not np.isfinite(lam):
-            raise ValueError(f"`lam` must be finite, got {lam}")
+            raise InputError(f"`lam` must be finite, got {lam}")
         return np.append(u, lam)
 
     def residual(self, u, lam) -> np.ndarray:
@@ -157,7 +158,7 @@ class Problem:
         """
         coeffs = np.asarray(coeffs, dtype=float)
         if coeffs.ndim != 2 or coeffs.shape[1] != self.n + 1:
-            raise ValueError(f"`coeffs` must have shape (K+1, {self.n + 1}), got {coeffs.shape}")
+            raise InputError(f"`coeffs` must have shape (K+1, {self.n + 1}), got {coeffs.shape}")
         return self.tape.series(coeffs)
 
     def second_derivative(self, U, v, w) -> np.ndarray:

@@ -71,8 +71,9 @@ from .dual import Dual, deriv_part, value_part
 from .errors import ConvergenceError, SingularJacobianError
 from .problem import Problem, _check_int, _check_positive
 from .tape import trace
+from ..errors import InputError, InputTypeError
 
-log = logging.getLogger("continuation")
+log = logging.getLogger("flexkin.continuation")
 
 __all__ = ["KernelAnalysis", "NewtonHistory", "SingularCurve", "SingularCurveProblem",
            "SingularSolution", "continue_singular", "kernel_analysis", "least_squares_corrector",
@@ -185,7 +186,7 @@ def kernel_analysis(problem: Problem, U, rtol: float = 1e-8) -> KernelAnalysis:
     U = np.asarray(U, dtype=float).reshape(-1)
     n = problem.n
     if U.shape != (n + 1,):
-        raise ValueError(f"`U` must have shape ({n + 1},), got {U.shape}")
+        raise InputError(f"`U` must have shape ({n + 1},), got {U.shape}")
     r, J = problem.jacobian_U(U)
     uu, sv, vt = np.linalg.svd(J)
     uj, svu, vtu = np.linalg.svd(J[:, :n])
@@ -218,7 +219,7 @@ class _ExtendedResidual:
         out = self.func(u, Dual(lam, 0.0))
         out = list(np.ravel(np.asarray(out, dtype=object)))
         if len(out) != n:
-            raise ValueError(f"the residual must return n = {n} values, got {len(out)}")
+            raise InputError(f"the residual must return n = {n} values, got {len(out)}")
         mu = w[2 * n]
         first = [value_part(y) + mu * p if p != 0.0 else value_part(y)
                  for y, p in zip(out, self.psi)]
@@ -229,7 +230,7 @@ class _ExtendedResidual:
                 term = vi * ci
                 norm = term if norm is None else norm + term
         if norm is None:
-            raise ValueError("`c` must not be the zero vector")
+            raise InputError("`c` must not be the zero vector")
         return first + second + [norm - 1.0]
 
 
@@ -290,13 +291,13 @@ class SingularCurveProblem(Problem):
 
     def __init__(self, base: Problem, psi, c, anchor=None):
         if not isinstance(base, Problem):
-            raise TypeError(f"`base` must be a continuation.Problem, got {type(base).__name__}")
+            raise InputTypeError(f"`base` must be a continuation.Problem, got {type(base).__name__}")
         n = base.n
         psi = np.asarray(psi, dtype=float).reshape(-1)
         c = np.asarray(c, dtype=float).reshape(-1)
         for name, x in (("psi", psi), ("c", c)):
             if x.shape != (n,) or not np.all(np.isfinite(x)) or not np.linalg.norm(x) > 0:
-                raise ValueError(f"`{name}` must be a nonzero finite vector of size {n}, got {x}")
+                raise InputError(f"`{name}` must be a nonzero finite vector of size {n}, got {x}")
         psi = psi / np.linalg.norm(psi)
         c = c / np.linalg.norm(c)
         self.base_problem = base
@@ -330,7 +331,7 @@ class SingularCurveProblem(Problem):
         v = np.asarray(v, dtype=float).reshape(-1)
         cv = float(self.c @ v)
         if cv == 0.0:
-            raise ValueError("`v` is orthogonal to the anchor `c`: c^T v = 0")
+            raise InputError("`v` is orthogonal to the anchor `c`: c^T v = 0")
         return np.concatenate([u, v / cv, [0.0]])
 
 
@@ -364,10 +365,10 @@ def singular_curve_problem(problem: Problem, U0, *, psi=None, c=None, v0=None,
     U0 = np.asarray(U0, dtype=float).reshape(-1)
     n = problem.n
     if U0.shape != (n + 1,):
-        raise ValueError(f"`U0` must have shape ({n + 1},), got {U0.shape}")
+        raise InputError(f"`U0` must have shape ({n + 1},), got {U0.shape}")
     ka = kernel_analysis(problem, U0, rtol)
     if n >= 2 and ka.sv_u[-2] <= rtol * ka.sv[0]:
-        raise ValueError(
+        raise InputError(
             f"R_u has corank >= 2 at {problem.lam_name} = {U0[-1]:.10g} (singular values "
             f"{ka.sv_u[-2]:.2e}, {ka.sv_u[-1]:.2e}): two singular curves cross here and the "
             "extended system is singular; start from a nearby point")
@@ -624,7 +625,7 @@ def project(branch: Branch, s=None) -> np.ndarray:
     """
     ext = branch.problem
     if not isinstance(ext, SingularCurveProblem):
-        raise TypeError("`branch` must be a branch of a SingularCurveProblem")
+        raise InputTypeError("`branch` must be a branch of a SingularCurveProblem")
     if s is None:
         X = np.array([seg.start for seg in branch.segments] + [branch.end])
     else:
@@ -731,7 +732,7 @@ class SingularCurve:
         s = np.asarray(s, dtype=float)
         flat = np.atleast_1d(s)
         if np.any(flat < -1e-12) or np.any(flat > self.length * (1 + 1e-12) + 1e-12):
-            raise ValueError(f"`s` must lie in [0, {self.length:.6g}], got {s}")
+            raise InputError(f"`s` must lie in [0, {self.length:.6g}], got {s}")
         n = self.base_problem.n
         P = np.empty((flat.size, n + 1))
         Xe = np.empty((flat.size, 2 * n + 2))
@@ -1096,9 +1097,9 @@ def continue_singular(problem: Problem, u0, lam0, direction: int = 1, *, v0=None
     ('LAM_RANGE', True)
     """
     if direction not in (1, -1):
-        raise ValueError(f"`direction` must be +1 or -1, got {direction!r}")
+        raise InputError(f"`direction` must be +1 or -1, got {direction!r}")
     if not 0.0 < anchor_min < 1.0:
-        raise ValueError(f"`anchor_min` must be in the open interval (0, 1), got {anchor_min!r}")
+        raise InputError(f"`anchor_min` must be in the open interval (0, 1), got {anchor_min!r}")
     max_anchors = _check_int("max_anchors", max_anchors, 1)
     max_jumps = _check_int("max_jumps", max_jumps, 0)
     n = problem.n
@@ -1110,7 +1111,7 @@ def continue_singular(problem: Problem, u0, lam0, direction: int = 1, *, v0=None
         per = np.broadcast_to(np.asarray(period, dtype=float), (n + 1,)).copy()
         per[~np.isfinite(per)] = 0.0
         if np.any(per < 0):
-            raise ValueError(f"`period` must be >= 0 (0 or inf: not periodic), got {period!r}")
+            raise InputError(f"`period` must be >= 0 (0 or inf: not periodic), got {period!r}")
     if "bifurcations" in {f.name for f in dataclasses.fields(ANMOptions)}:
         # the crossings with other singular curves are found by SingularCurve.crossings();
         # the engine's determinant test sees them as even crossings (costly to locate)

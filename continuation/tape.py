@@ -17,6 +17,7 @@ import numpy as np
 from . import _kernels as K
 from ._seriesops import SeriesOps
 from .errors import TaylorDomainError
+from ..errors import InputError, InputTypeError
 
 
 class _Builder:
@@ -81,7 +82,7 @@ class Tracer(SeriesOps):
 
     def _check(self, other):
         if other._b is not self._b:
-            raise ValueError("cannot combine values from two different traces")
+            raise InputError("cannot combine values from two different traces")
 
     def _unary(self, op, p=0.0):
         return self._new(op, self.i, p=p)
@@ -173,9 +174,9 @@ class Tape:
     def _inputs(self, x):
         x = np.ascontiguousarray(x, dtype=float)
         if x.shape != (self.n_in,):
-            raise ValueError(f"`x` must have shape ({self.n_in},), got {x.shape}")
+            raise InputError(f"`x` must have shape ({self.n_in},), got {x.shape}")
         if not np.all(np.isfinite(x)):
-            raise ValueError(f"`x` must be finite, got {x}")
+            raise InputError(f"`x` must be finite, got {x}")
         return x
 
     def values(self, x) -> np.ndarray:
@@ -208,9 +209,9 @@ class Tape:
         """
         coeffs = np.asarray(coeffs, dtype=float)
         if coeffs.ndim != 2 or coeffs.shape[1] != self.n_in or coeffs.shape[0] < 1:
-            raise ValueError(f"`coeffs` must have shape (K+1, {self.n_in}), got {coeffs.shape}")
+            raise InputError(f"`coeffs` must have shape (K+1, {self.n_in}), got {coeffs.shape}")
         if not np.all(np.isfinite(coeffs)):
-            raise ValueError("`coeffs` must be finite")
+            raise InputError("`coeffs` must be finite")
         order = coeffs.shape[0] - 1
         T = np.zeros((self.n_nodes, order + 1))
         T[: self.n_in] = coeffs.T
@@ -243,12 +244,12 @@ def trace(func, n_in: int, *, call=None) -> Tape:
     for k, y in enumerate(list(np.ravel(np.asarray(result, dtype=object)))):
         if isinstance(y, Tracer):
             if y._b is not b:
-                raise ValueError(f"output {k} comes from another trace")
+                raise InputError(f"output {k} comes from another trace")
             outs.append(y.i)
         elif isinstance(y, (int, float, np.floating, np.integer)) and not isinstance(y, bool):
             outs.append(inputs[0]._lift(float(y)).i if n_in else b.add(K.CONST, p=float(y)))
         else:
-            raise TypeError(f"output {k} of the traced function is {type(y).__name__}, "
+            raise InputTypeError(f"output {k} of the traced function is {type(y).__name__}, "
                             "expected a number or a value computed from the inputs")
     as_arr = lambda v, t: np.asarray(v, dtype=t)  # noqa: E731
     return Tape(as_arr(b.ops, np.int64), as_arr(b.ia, np.int64), as_arr(b.ib, np.int64),

@@ -26,6 +26,7 @@ import numpy as np
 from . import _kernels as K
 from ._seriesops import SeriesOps, _is_real
 from .errors import TaylorDomainError
+from ..errors import InputError
 
 _EMPTY = {}
 
@@ -39,7 +40,7 @@ def _zeros(n):
 
 def _check_order(order) -> int:
     if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or order < 0:
-        raise ValueError(f"`order` must be an integer >= 0, got {order!r}")
+        raise InputError(f"`order` must be an integer >= 0, got {order!r}")
     return int(order)
 
 
@@ -58,9 +59,9 @@ class Taylor(SeriesOps):
     def __init__(self, coeffs):
         c = np.array(coeffs, dtype=float, copy=True).reshape(-1)
         if c.size == 0:
-            raise ValueError("`coeffs` must hold at least the constant term, got an empty array")
+            raise InputError("`coeffs` must hold at least the constant term, got an empty array")
         if not np.all(np.isfinite(c)):
-            raise ValueError(f"`coeffs` must be finite, got {c}")
+            raise InputError(f"`coeffs` must be finite, got {c}")
         self.coeffs = c
 
     # --- constructors ---------------------------------------------------------
@@ -151,7 +152,7 @@ class Taylor(SeriesOps):
         """The k-th derivative at ``t = 0``: ``k! c_k``."""
         k = _check_order(k)
         if k > self.order:
-            raise ValueError(f"`k` must be <= the order {self.order}, got {k}")
+            raise InputError(f"`k` must be <= the order {self.order}, got {k}")
         return math.factorial(k) * float(self.coeffs[k])
 
     def truncate(self, order: int) -> "Taylor":

@@ -19,6 +19,7 @@ import abc
 import numbers
 
 import numpy as np
+from ..errors import InputError, InputTypeError
 
 __all__ = ["Mechanism", "check_real", "format_params"]
 
@@ -74,14 +75,14 @@ def check_real(name: str, value, *, lower: float | None = None, upper: float | N
         allowed = " and ".join(parts)
     text = f"`{name}` must be a finite number{' ' + allowed if allowed else ''}, got {_show(value)}"
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(text)
+        raise InputError(text)
     x = float(value)
     if not np.isfinite(x):
-        raise ValueError(text)
+        raise InputError(text)
     if lower is not None and (x < lower or (lower_open and x == lower)):
-        raise ValueError(text)
+        raise InputError(text)
     if upper is not None and (x > upper or (upper_open and x == upper)):
-        raise ValueError(text)
+        raise InputError(text)
     return x
 
 
@@ -193,14 +194,14 @@ class Mechanism(abc.ABC):
             ``state_names = joint_names``, ``params = {**self.params,
             **path.params}`` and ``name = "<mechanism label> / <path label>"``.
         """
-        from continuation import Problem  # lazy: models must import without the engine
+        from ..continuation import Problem  # lazy: models must import without the engine
 
         from .paths import Path
 
         if not isinstance(path, Path):
-            raise TypeError(f"`path` must be a models.Path, got {type(path).__name__}")
+            raise InputTypeError(f"`path` must be a models.Path, got {type(path).__name__}")
         if self.n < 1:
-            raise TypeError(f"{type(self).__name__} defines no `joint_names`")
+            raise InputTypeError(f"{type(self).__name__} defines no `joint_names`")
         residual = _PathResidual(self, path)
         periods = list(self.joint_periods()) + [path.lam_period]
         return Problem(residual, self.n, lam_name=path.lam_name, state_names=self.joint_names,

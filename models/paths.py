@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .base import check_real, format_params
+from ..errors import InputError
 
 __all__ = ["Path", "vertical", "circle", "radial"]
 
@@ -113,9 +114,9 @@ class Path:
         for key in ("name", "lam_name"):
             value = getattr(self, key)
             if not isinstance(value, str) or not value:
-                raise ValueError(f"`{key}` must be a non-empty string, got {value!r}")
+                raise InputError(f"`{key}` must be a non-empty string, got {value!r}")
         if not callable(self.func):
-            raise ValueError(f"`func` must be callable lam -> (x, y, z), got {self.func!r}")
+            raise InputError(f"`func` must be callable lam -> (x, y, z), got {self.func!r}")
         object.__setattr__(self, "params", dict(self.params))
 
     def __hash__(self):
@@ -139,7 +140,7 @@ class Path:
         try:
             x, y, z = X
         except (TypeError, ValueError):
-            raise ValueError(f"path {self.label!r}: `func(lam)` must return 3 coordinates "
+            raise InputError(f"path {self.label!r}: `func(lam)` must return 3 coordinates "
                              f"(x, y, z), got {X!r}") from None
         return (x, y, z)
 

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .base import Mechanism, check_real
+from ..errors import InputError
 
 __all__ = ["ThreeUS", "Pose", "screw_motion_branches", "screw_motion_state"]
 
@@ -111,7 +112,7 @@ class ThreeUS(Mechanism):
         self._R = check_real("R", R, lower=0.0, lower_open=True)
         self._alpha = check_real("alpha", alpha, allowed="in the open interval (0, 2*pi)")
         if not 0.0 < self._alpha < 2.0 * np.pi:
-            raise ValueError("`alpha` must be a finite number in the open interval (0, 2*pi), "
+            raise InputError("`alpha` must be a finite number in the open interval (0, 2*pi), "
                              f"got {alpha}")
         s = float(np.sin(self._alpha / 2.0))
         self._L1 = self._R * float(np.sin(self._alpha))
@@ -199,7 +200,7 @@ class ThreeUS(Mechanism):
     def _state(u) -> np.ndarray:
         u = np.asarray(u, dtype=float)
         if u.ndim < 1 or u.shape[-1] != 6:
-            raise ValueError(f"`u` must have shape (..., 6), got {u.shape}")
+            raise InputError(f"`u` must have shape (..., 6), got {u.shape}")
         return u
 
     def leg_tips(self, u) -> np.ndarray:
@@ -243,9 +244,9 @@ class ThreeUS(Mechanism):
         """
         u = self._state(u)
         if u.shape != (6,):
-            raise ValueError(f"`u` must have shape (6,), got {u.shape}")
+            raise InputError(f"`u` must have shape (6,), got {u.shape}")
         if isinstance(n_arc, bool) or not isinstance(n_arc, (int, np.integer)) or n_arc < 2:
-            raise ValueError(f"`n_arc` must be an integer >= 2, got {n_arc!r}")
+            raise InputError(f"`n_arc` must be an integer >= 2, got {n_arc!r}")
         A = self.base_points()
         s = np.linspace(0.0, self._alpha, int(n_arc))
         arc0 = self._R * np.stack([np.cos(s) - 1.0, np.sin(s), np.zeros_like(s)], axis=-1)
@@ -347,9 +348,9 @@ class ThreeUS(Mechanism):
         """
         modes = tuple(int(m) for m in modes)
         if len(modes) != 3 or any(m not in (0, 1) for m in modes):
-            raise ValueError(f"`modes` must be three values in {{0, 1}}, got {modes!r}")
+            raise InputError(f"`modes` must be three values in {{0, 1}}, got {modes!r}")
         if self.L1 == 0.0:
-            raise ValueError("the gyration needs L1 = R sin(alpha) != 0")
+            raise InputError("the gyration needs L1 = R sin(alpha) != 0")
         phi = np.asarray(phi, dtype=float)
         out = []
         for i, m in enumerate(modes):
@@ -461,9 +462,9 @@ def screw_motion_branches(z, R: float = 10.0, alpha: float = np.pi / 2) -> dict:
     L, L1, L2 = m.L, m.L1, m.L2
     z = np.asarray(z, dtype=float)
     if not np.all(np.isfinite(z)):
-        raise ValueError(f"`z` must be finite, got {z}")
+        raise InputError(f"`z` must be finite, got {z}")
     if z.size and np.max(np.abs(z)) > L * (1.0 + 1e-12):
-        raise ValueError(f"`z` must lie in [-L, L] = [{-L:g}, {L:g}] "
+        raise InputError(f"`z` must lie in [-L, L] = [{-L:g}, {L:g}] "
                          f"(L = 2 R sin(alpha/2)), got |z| up to {np.max(np.abs(z))!r}")
     zeta = np.clip(z / L, -1.0, 1.0)
     w = zeta * zeta

@@ -23,6 +23,8 @@ from pathlib import Path as FsPath
 
 import numpy as np
 
+from ..errors import InputError, InputTypeError, NumericalError
+
 __all__ = ["main", "build_parser", "version"]
 
 PROG = "flexkin"
@@ -229,8 +231,8 @@ def build_parser() -> argparse.ArgumentParser:
 # --- trace ---------------------------------------------------------------------------
 def _setup(args):
     """Model, path, start and options from the parsed arguments (UsageError if bad)."""
-    from continuation import ANMOptions
-    from models import circle, radial, vertical
+    from ..continuation import ANMOptions
+    from ..models import circle, radial, vertical
 
     from .registry import MODELS
 
@@ -352,7 +354,7 @@ def _plot(branch, spec, mechanism, path, file, shift: bool):
     from matplotlib.ticker import MultipleLocator
     from .figures import pi_formatter
 
-    from continuation.plotting import plot_branch
+    from ..continuation.plotting import plot_branch
 
     # the object-oriented API only (Figure, no pyplot): no backend is selected or needed
     fig = Figure(figsize=(8.0, 5.6), layout="constrained")
@@ -405,8 +407,8 @@ def _plot(branch, spec, mechanism, path, file, shift: bool):
 
 
 def cmd_trace(args, argv) -> int:
-    from continuation import continue_branch
-    from continuation.errors import ConvergenceError
+    from ..continuation import continue_branch
+    from ..errors import NumericalError
 
     spec, mechanism, path, lam0, options, u0, start = _setup(args)
     problem = mechanism.problem(path)
@@ -415,7 +417,7 @@ def cmd_trace(args, argv) -> int:
     try:
         branch = continue_branch(problem, u0, lam0, args.direction, callback=callback,
                                  **options.as_dict())
-    except (ConvergenceError, ArithmeticError, ValueError) as e:
+    except NumericalError as e:
         raise ComputationError(f"continuation from {lam_name} = {lam0:g} ({start}) failed: {e}"
                                ) from None
     finally:
@@ -501,6 +503,12 @@ def main(argv=None) -> int:
         return 2
     except ComputationError as e:
         print(f"{prog}: error: {e}", file=sys.stderr)
+        return 1
+    except (InputError, InputTypeError) as e:  # bad input found by the library itself
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return 2
+    except NumericalError as e:  # a numerical failure no command turned into a message
+        print(f"{prog}: error: the computation failed: {e}", file=sys.stderr)
         return 1
 
 

@@ -31,11 +31,11 @@ from pathlib import Path as FsPath
 
 import numpy as np
 
-# The helpers and exception types of ``flexkin trace``. Under ``python -m studies.cli`` the
+# The helpers and exception types of ``flexkin trace``. Under ``python -m flexkin.studies.cli`` the
 # running command line is the module ``__main__``, not ``studies.cli``: take them from it,
 # so that its ``main`` catches the errors raised here (exit code 2 / 1, one line).
 _main = sys.modules.get("__main__")
-if getattr(getattr(_main, "__spec__", None), "name", None) == "studies.cli":
+if getattr(getattr(_main, "__spec__", None), "name", None) == "flexkin.studies.cli":
     _cli = _main
 else:
     from . import cli as _cli
@@ -187,7 +187,7 @@ def _lam_values(values, lam_name, scale) -> str:
 
 
 def _engine_reasons(bounds) -> str:
-    from continuation import Termination
+    from ..continuation import Termination
 
     parts = []
     for name, count in sorted(bounds.items()):
@@ -200,9 +200,9 @@ def _engine_reasons(bounds) -> str:
 
 
 def cmd_diagram(args, argv) -> int:
-    from continuation.diagram import Diagram  # noqa: F401  (the saved format)
-    from continuation.errors import ConvergenceError
-    from continuation.explore import explore
+    from ..continuation.diagram import Diagram  # noqa: F401  (the saved format)
+    from ..errors import NumericalError
+    from ..continuation.explore import explore
 
     from .figures import diagram_figure
 
@@ -224,7 +224,7 @@ def cmd_diagram(args, argv) -> int:
         dg = explore(problem, u0, lam0, lam_range=lam_range, max_branches=args.max_branches,
                      callback=callback, order=options.order, eps=options.eps, tol=options.tol,
                      max_steps=options.max_steps)
-    except (ConvergenceError, ArithmeticError, ValueError) as e:
+    except NumericalError as e:
         raise ComputationError(f"exploration from {lam_name} = {lam0:g} ({start}) failed: {e}"
                                ) from None
     finally:

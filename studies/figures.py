@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 
 import numpy as np
+from ..errors import InputError, InputTypeError
 
 __all__ = ["DiagramPlot", "auto_labels", "diagram_figure", "leg_groups", "plot_diagram",
            "plot_poses", "resolve_label"]
@@ -159,13 +160,13 @@ def _resolve_groups(pairs, state_names) -> list[tuple[str, ...]]:
     for g in groups:
         for nm in g:
             if nm not in state_names:
-                raise ValueError(f"unknown component {nm!r} in `pairs`; the state components "
+                raise InputError(f"unknown component {nm!r} in `pairs`; the state components "
                                  f"are {', '.join(state_names)}")
             if nm in seen:
-                raise ValueError(f"component {nm!r} appears twice in `pairs`")
+                raise InputError(f"component {nm!r} appears twice in `pairs`")
             seen.add(nm)
     if len({len(g) for g in groups}) > 1:
-        raise ValueError(f"every group of `pairs` must have the same size, got {groups}")
+        raise InputError(f"every group of `pairs` must have the same size, got {groups}")
     return groups
 
 
@@ -187,10 +188,10 @@ def _resolve_shifts(shifts, state_names, groups, periods) -> np.ndarray:
     else:
         out = np.asarray(shifts, dtype=float).reshape(-1)
         if out.shape != (n,):
-            raise ValueError(f"`shifts` must have one value per state component ({n}), "
+            raise InputError(f"`shifts` must have one value per state component ({n}), "
                              f"got {out.size}")
     if not np.all(np.isfinite(out)):
-        raise ValueError(f"`shifts` must be finite, got {out.tolist()}")
+        raise InputError(f"`shifts` must be finite, got {out.tolist()}")
     return out
 
 
@@ -200,12 +201,12 @@ def _component_index(state_names, c) -> int:
         try:
             return list(state_names).index(c)
         except ValueError:
-            raise ValueError(f"unknown component {c!r}; the state components are "
+            raise InputError(f"unknown component {c!r}; the state components are "
                              f"{', '.join(state_names)}") from None
     if isinstance(c, bool) or not isinstance(c, (numbers.Integral, np.integer)):
-        raise ValueError(f"a component must be a state name or an index, got {c!r}")
+        raise InputError(f"a component must be a state name or an index, got {c!r}")
     if not -n <= int(c) < n:
-        raise ValueError(f"component index must be in [{-n}, {n - 1}], got {c}")
+        raise InputError(f"component index must be in [{-n}, {n - 1}], got {c}")
     return int(c) % n
 
 
@@ -343,17 +344,17 @@ def resolve_label(diagram, where) -> np.ndarray:
     if isinstance(where, (numbers.Integral, np.integer)) and not isinstance(where, bool):
         pid = int(where)
         if not 0 <= pid < len(diagram.points):
-            raise ValueError(f"no point with id {pid} (the diagram has {len(diagram.points)})")
+            raise InputError(f"no point with id {pid} (the diagram has {len(diagram.points)})")
         return np.array(diagram.points[pid].U, dtype=float)
     if isinstance(where, tuple) and len(where) == 2 and m != 2 and \
             isinstance(where[0], (numbers.Integral, np.integer)):
         bid, s = int(where[0]), float(where[1])
         if not 0 <= bid < len(diagram.branches):
-            raise ValueError(f"no branch with id {bid} (the diagram has {len(diagram.branches)})")
+            raise InputError(f"no branch with id {bid} (the diagram has {len(diagram.branches)})")
         return np.array(diagram.branches[bid].states(s), dtype=float)
     U = np.asarray(where, dtype=float).reshape(-1)
     if U.shape != (m,):
-        raise ValueError(f"a label must be a point id, a (branch id, s) pair or a state of "
+        raise InputError(f"a label must be a point id, a (branch id, s) pair or a state of "
                          f"{m} values ({', '.join(diagram.names)}), got {where!r}")
     return U
 
@@ -568,19 +569,19 @@ def plot_diagram(diagram, ax=None, shifts=None, labels=None, pairs=None, *, comp
             components = [components]
         comps = [_component_index(state_names, c) for c in components]
         if not comps:
-            raise ValueError("`components` must not be empty")
+            raise InputError("`components` must not be empty")
     if isinstance(samples, bool) or not isinstance(samples, (numbers.Integral, np.integer)) \
             or samples < 2:
-        raise ValueError(f"`samples` must be an integer >= 2, got {samples!r}")
+        raise InputError(f"`samples` must be an integer >= 2, got {samples!r}")
     if color_by == "auto":
         color_by = "kind" if groups else "component"
     if color_by not in ("kind", "component", "branch"):
-        raise ValueError(f"`color_by` must be 'auto', 'kind', 'component' or 'branch', "
+        raise InputError(f"`color_by` must be 'auto', 'kind', 'component' or 'branch', "
                          f"got {color_by!r}")
     if color_by == "kind" and not groups:
         color_by = "component"
     if lam_axis not in ("x", "y"):
-        raise ValueError(f"`lam_axis` must be 'x' or 'y', got {lam_axis!r}")
+        raise InputError(f"`lam_axis` must be 'x' or 'y', got {lam_axis!r}")
     flip = lam_axis == "y"
 
     def XY(a, b):
@@ -603,10 +604,10 @@ def plot_diagram(diagram, ax=None, shifts=None, labels=None, pairs=None, *, comp
         for key, value in wrap.items():
             j = n if key in (lam_name, n, -1) else _component_index(state_names, key)
             if value is not None and periods[j] <= 0:
-                raise ValueError(f"component {names[j]!r} is not periodic, it cannot be wrapped")
+                raise InputError(f"component {names[j]!r} is not periodic, it cannot be wrapped")
             spec[j] = value
     else:
-        raise ValueError(f"`wrap` must be 'auto', False or a mapping, got {wrap!r}")
+        raise InputError(f"`wrap` must be 'auto', False or a mapping, got {wrap!r}")
     windows: list = [None] * (n + 1)
     tol = 1e-6
     for j, value in spec.items():
@@ -837,7 +838,7 @@ def plot_poses(mechanism, states, labels=None, *, fig=None, reference=True, lam_
         its label.
     """
     if not hasattr(mechanism, "pose"):
-        raise TypeError(f"`mechanism` must have a pose(u) method to be drawn, got "
+        raise InputTypeError(f"`mechanism` must have a pose(u) method to be drawn, got "
                         f"{type(mechanism).__name__}")
     if hasattr(states, "items"):
         if labels is None:
@@ -845,18 +846,18 @@ def plot_poses(mechanism, states, labels=None, *, fig=None, reference=True, lam_
         states = list(states.values())
     states = [np.asarray(s, dtype=float).reshape(-1) for s in states]
     if not states:
-        raise ValueError("`states` must not be empty")
+        raise InputError("`states` must not be empty")
     n = int(mechanism.n)
     for s in states:
         if s.shape not in ((n,), (n + 1,)):
-            raise ValueError(f"each state must have n = {n} values (or n + 1 with lam), "
+            raise InputError(f"each state must have n = {n} values (or n + 1 with lam), "
                              f"got {s.size}")
     if labels is None:
         gen = _letters()
         labels = [next(gen) for _ in states]
     labels = [str(lab) for lab in labels]
     if len(labels) != len(states):
-        raise ValueError(f"`labels` must have one label per state ({len(states)}), "
+        raise InputError(f"`labels` must have one label per state ({len(states)}), "
                          f"got {len(labels)}")
     lam_name = lam_name or "lam"
     ncols = int(ncols or min(len(states), 5))

@@ -2,7 +2,7 @@
 
 ::
 
-    python -m studies.paper_figures [--out docs/figures]
+    python -m flexkin.studies.paper_figures [--out docs/figures]
 
 runs ``flexkin diagram`` for the vertical path (Fig. 3a, poses of Fig. 3c) and
 for the circle (rho, z) = (10, 10) (Fig. 4a, poses of Fig. 4b) at the paper's
@@ -30,7 +30,7 @@ RUNS = {
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m studies.paper_figures", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m flexkin.studies.paper_figures", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="docs/figures", help="output folder (default: %(default)s)")
     ap.add_argument("-q", "--quiet", action="store_true")
     args = ap.parse_args(argv)

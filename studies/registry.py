@@ -16,7 +16,7 @@ from typing import Callable
 
 import numpy as np
 
-from models import ThreeUS, radial, screw_motion_branches, screw_motion_state
+from ..models import ThreeUS, radial, screw_motion_branches, screw_motion_state
 
 __all__ = ["ModelSpec", "MODELS", "NoStartError", "three_us_start"]
 
@@ -91,8 +91,8 @@ def three_us_start(mechanism: ThreeUS, path, lam0: float) -> tuple[np.ndarray, s
     ------
     NoStartError
     """
-    from continuation import continue_branch
-    from continuation.errors import ConvergenceError
+    from ..continuation import continue_branch
+    from ..errors import InputError, NumericalError
 
     x, y, z0 = (float(c) for c in path.point(float(lam0)))
     rho0 = float(np.hypot(x, y))
@@ -116,7 +116,7 @@ def three_us_start(mechanism: ThreeUS, path, lam0: float) -> tuple[np.ndarray, s
             b = continue_branch(problem, u0, 0.0, +1, lam_range=(-1.0, rho0 + 1.0),
                                 max_steps=500)
             u = b.at_lam(rho0, refine=True)
-        except (ConvergenceError, ArithmeticError, ValueError):
+        except (NumericalError, InputError):
             continue
         if len(u):
             return u[0], (f"Appendix B screw motion {name} at z = {z0:g}, continued along "

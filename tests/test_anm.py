@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from continuation import (ANMContinuer, ANMOptions, Problem, Termination, continue_branch,
+from flexkin.continuation import (ANMContinuer, ANMOptions, Problem, Termination, continue_branch,
                           solve)
 
 

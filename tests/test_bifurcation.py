@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from continuation import Problem, Termination, continue_branch
-from continuation.bifurcation import (analyze_point, bifurcation_tangents, bordered_det_sign,
+from flexkin.continuation import Problem, Termination, continue_branch
+from flexkin.continuation.bifurcation import (analyze_point, bifurcation_tangents, bordered_det_sign,
                                       series_indicator)
-from continuation.explore import explore
+from flexkin.continuation.explore import explore
 
 
 def lines_of(rays):
@@ -114,7 +114,7 @@ def test_det_sign_from_lu():
     rng = np.random.default_rng(3)
     for _ in range(20):
         A = rng.standard_normal((5, 5))
-        from continuation import _kernels as K
+        from flexkin.continuation import _kernels as K
         LU = A.copy()
         piv = np.zeros(5, dtype=np.int64)
         K.lu_factor(LU, piv)

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from studies.cli import main, parse_number, parse_range, version
+from flexkin.studies.cli import main, parse_number, parse_range, version
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

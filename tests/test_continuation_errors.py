@@ -14,7 +14,7 @@ import pickle
 import numpy as np
 import pytest
 
-from continuation import (ConvergenceError, Problem, SingularJacobianError, TaylorDomainError,
+from flexkin.continuation import (ConvergenceError, Problem, SingularJacobianError, TaylorDomainError,
                           Termination, continue_branch, solve)
 
 

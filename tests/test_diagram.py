@@ -9,9 +9,9 @@ import json
 import numpy as np
 import pytest
 
-from continuation.diagram import Diagram
-from continuation.explore import explore
-from models import ThreeUS, screw_motion_branches, screw_motion_state, vertical
+from flexkin.continuation.diagram import Diagram
+from flexkin.continuation.explore import explore
+from flexkin.models import ThreeUS, screw_motion_branches, screw_motion_state, vertical
 
 R, ALPHA = 10.0, np.pi / 2
 

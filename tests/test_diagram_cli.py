@@ -9,8 +9,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from continuation.diagram import Diagram
-from studies.cli import main, version
+from flexkin.continuation.diagram import Diagram
+from flexkin.studies.cli import main, version
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 L = 10.0 * math.sqrt(2.0)

@@ -4,8 +4,8 @@ against the tape's automatic differentiation."""
 import numpy as np
 import pytest
 
-from continuation import Problem, Taylor, TaylorDomainError, trace
-from continuation.dual import Dual, deriv_part, jvp_tape, value_part
+from flexkin.continuation import Problem, Taylor, TaylorDomainError, trace
+from flexkin.continuation.dual import Dual, deriv_part, jvp_tape, value_part
 
 # (name, f, x0 values): every primitive of SeriesOps and the composites built on them,
 # at points inside their domains (both signs where the rule depends on the sign)

@@ -6,7 +6,7 @@ import types
 import numpy as np
 import pytest
 
-from models import Mechanism, Path, ThreeUS, check_real, circle, radial, vertical
+from flexkin.models import Mechanism, Path, ThreeUS, check_real, circle, radial, vertical
 
 
 class TwoLink(Mechanism):
@@ -77,9 +77,9 @@ def test_problem_arguments_with_a_recording_fake(monkeypatch):
         def __init__(self, residual, n, **kwargs):
             calls.append((residual, n, kwargs))
 
-    fake = types.ModuleType("continuation")
+    fake = types.ModuleType("flexkin.continuation")
     fake.Problem = FakeProblem
-    monkeypatch.setitem(sys.modules, "continuation", fake)
+    monkeypatch.setitem(sys.modules, "flexkin.continuation", fake)
     m = ThreeUS(5.0, 1.0)
     path = circle(2.0, 1.5)
     p = m.problem(path)
@@ -98,15 +98,15 @@ def test_problem_arguments_with_a_recording_fake(monkeypatch):
 
 
 def test_problem_rejects_non_paths(monkeypatch):
-    fake = types.ModuleType("continuation")
+    fake = types.ModuleType("flexkin.continuation")
     fake.Problem = lambda *a, **k: None
-    monkeypatch.setitem(sys.modules, "continuation", fake)
+    monkeypatch.setitem(sys.modules, "flexkin.continuation", fake)
     with pytest.raises(TypeError, match="`path` must be a models.Path"):
         ThreeUS().problem(lambda t: (0, 0, t))
 
 
 def test_new_mechanism_needs_no_change_elsewhere():
-    from continuation import solve
+    from flexkin.continuation import solve
 
     m = TwoLink(2.0, 1.0)
     assert m.label() == "TwoLink(a=2, b=1)" and m.n == 2
@@ -124,7 +124,7 @@ def test_new_mechanism_needs_no_change_elsewhere():
 def test_problem_residual_is_picklable():
     import pickle
 
-    from continuation import Problem  # noqa: F401  (the real engine)
+    from flexkin.continuation import Problem  # noqa: F401  (the real engine)
 
     m = ThreeUS()
     p = m.problem(vertical(1.0, 0.3))

@@ -6,7 +6,7 @@ import pickle
 import numpy as np
 import pytest
 
-from models import Path, circle, radial, vertical
+from flexkin.models import Path, circle, radial, vertical
 
 BAD_NUMBERS = [float("nan"), float("inf"), -float("inf"), None, "1.0", True, 1 + 2j, [1.0]]
 
@@ -66,7 +66,7 @@ def test_sample_shape_and_values():
 
 def test_point_on_taylor_series():
     """Paths are written with ufuncs: on a series they return the series of the path."""
-    from continuation import Taylor
+    from flexkin.continuation import Taylor
 
     t = Taylor.variable(0.4, order=6)
     x, y, z = circle(3.0, 2.0).point(t)

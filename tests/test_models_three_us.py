@@ -21,7 +21,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from models import ThreeUS, circle, screw_motion_branches, screw_motion_state, vertical
+from flexkin.models import ThreeUS, circle, screw_motion_branches, screw_motion_state, vertical
 
 ALPHAS = [np.pi / 3, np.pi / 2, 2 * np.pi / 3]
 ALPHAS_WIDE = ALPHAS + [0.2, 1.0, 2.9, 3.5, 4 * np.pi / 3, 3 * np.pi / 2, 6.0]
@@ -260,7 +260,7 @@ def test_self_motion(alpha):
 
 def test_constraints_on_taylor_series_along_self_motion():
     """On series, the residual along an exact solution family is the zero series."""
-    from continuation import Taylor
+    from flexkin.continuation import Taylor
 
     m = ThreeUS(10, np.pi / 2)
     K, phi0 = 12, 0.3
@@ -507,7 +507,7 @@ def test_alpha_pi():
 
 # --- the continuation problem -------------------------------------------------------------------
 def test_problem_with_continuation():
-    from continuation import Problem
+    from flexkin.continuation import Problem
 
     m = ThreeUS()
     p = m.problem(vertical())

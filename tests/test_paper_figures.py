@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from studies.paper_figures import main
+from flexkin.studies.paper_figures import main
 
 
 @pytest.mark.slow

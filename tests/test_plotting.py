@@ -7,8 +7,8 @@ import pytest
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from continuation import Problem, continue_branch
-from continuation.plotting import plot_branch
+from flexkin.continuation import Problem, continue_branch
+from flexkin.continuation.plotting import plot_branch
 
 
 @pytest.fixture(scope="module")

@@ -4,11 +4,11 @@ the self-motion of the 3-US on the circle (rho, z) = (10, 10) (seed paper, Sec. 
 import numpy as np
 import pytest
 
-from continuation import ConvergenceError, Problem, Termination
-from continuation.singular import (SingularCurveProblem, continue_singular, kernel_analysis,
+from flexkin.continuation import ConvergenceError, Problem, Termination
+from flexkin.continuation.singular import (SingularCurveProblem, continue_singular, kernel_analysis,
                                    least_squares_corrector, project, singular_curve_problem,
                                    solve_singular)
-from models import ThreeUS, circle
+from flexkin.models import ThreeUS, circle
 
 TWO_PI = 2.0 * np.pi
 

@@ -19,8 +19,8 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from continuation import Taylor, TaylorDomainError, trace
-from continuation import _kernels as KN
+from flexkin.continuation import Taylor, TaylorDomainError, trace
+from flexkin.continuation import _kernels as KN
 
 ORDER = 16
 N_IN = 3

@@ -39,7 +39,8 @@ def floats(lo, hi):
     singularity radius of the reference meaningless."""
     return st.floats(lo, hi, allow_subnormal=False)
 
-from continuation import Taylor, TaylorDomainError
+from flexkin.continuation import Taylor, TaylorDomainError
+from flexkin.errors import NumericalError
 
 K = 30
 TOL = 1e-12
@@ -677,7 +678,8 @@ def test_domain_errors_name_the_operation(label, fn, op):
     e = info.value
     assert e.operation == op
     assert str(e).startswith(op + ":")
-    assert isinstance(e, ValueError) and isinstance(e, ArithmeticError)
+    assert isinstance(e, NumericalError) and isinstance(e, ArithmeticError)
+    assert not isinstance(e, ValueError)  # a numerical failure, not bad input
 
 
 def test_domain_error_is_picklable():

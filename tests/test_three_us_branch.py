@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from continuation import Termination, continue_branch
-from models import ThreeUS, screw_motion_branches, screw_motion_state, vertical
+from flexkin.continuation import Termination, continue_branch
+from flexkin.models import ThreeUS, screw_motion_branches, screw_motion_state, vertical
 
 R = 10.0
 

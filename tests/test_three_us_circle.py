@@ -7,10 +7,10 @@ made of curves of singular points traced on the extended system.
 import numpy as np
 import pytest
 
-from continuation import solve
-from continuation.errors import ConvergenceError
-from continuation.explore import explore
-from models import ThreeUS, circle
+from flexkin.continuation import solve
+from flexkin.continuation.errors import ConvergenceError
+from flexkin.continuation.explore import explore
+from flexkin.models import ThreeUS, circle
 
 R, ALPHA = 10.0, np.pi / 2
 THIRD = 2 * np.pi / 3
@@ -61,7 +61,7 @@ def test_plain_newton_stalls_at_the_double_root(problem):
     """Newton at fixed phi on R alone reaches |R| <= 1e-12 only about sqrt(1e-12)
     away from the exact point (a double root); Newton on the extended system
     lands on it to rounding."""
-    from continuation.singular import solve_singular
+    from flexkin.continuation.singular import solve_singular
     exact = sinusoidal_start(0.3)
     guess = exact + 1e-3 * np.array([1, -2, 1, 3, -1, 2])
     try:
@@ -134,7 +134,7 @@ def test_crossings_found_from_20_starts(problem, eps):
     """From 20 start points (every combination of leg modes, phi spread over the
     circle), the traced loop closes and its six crossings are located at
     phi = k pi / 3 to 1e-10."""
-    from continuation.singular import continue_singular
+    from flexkin.continuation.singular import continue_singular
     for i in range(20):
         modes = [(i >> b) & 1 for b in range(3)]
         phi = 0.1 + 0.31 * i
