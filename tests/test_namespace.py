@@ -64,7 +64,13 @@ def test_bad_input_is_an_input_error():
 def _installed_files():
     """Paths of the installed distribution's files, or None for an editable install."""
     from importlib import metadata
-    dist = metadata.distribution("flexkin")
+    # skip a flexkin.egg-info left in the source tree by a build (the cwd is on sys.path)
+    dists = [d for d in metadata.distributions(name="flexkin")
+             if ROOT not in Path(str(d.locate_file(""))).resolve().parents
+             and Path(str(d.locate_file(""))).resolve() != ROOT]
+    if not dists:
+        return None
+    dist = dists[0]
     direct = json.loads(dist.read_text("direct_url.json") or "{}")
     if direct.get("dir_info", {}).get("editable"):
         return None
