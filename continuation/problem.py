@@ -9,6 +9,7 @@ import numpy as np
 
 from . import _kernels as K
 from .errors import ConvergenceError, SingularJacobianError
+from ._seriesops import SeriesOps, series_array
 from .tape import Tape, trace
 from ..errors import InputError, InputTypeError
 
@@ -24,6 +25,41 @@ def _check_positive(name, value):
             or value <= 0:
         raise InputError(f"`{name}` must be a finite number > 0, got {value!r}")
     return float(value)
+
+
+class ArrayResidual:
+    """A user residual called with its state as an array (picklable wrapper).
+
+    ``ArrayResidual(f)(u, lam)`` calls ``f(u, lam)`` with ``u`` a numpy array
+    whatever sequence the caller passes: a :class:`SeriesArray` (object array)
+    when ``u`` holds series (tracers, Taylor series, duals), a float array
+    otherwise. A residual written with numpy array code (``u[1:] - u[:-1]``,
+    ``np.concatenate``, slice assignment) then behaves the same on every
+    caller, including those that build ``u`` as a list (the extended systems of
+    :mod:`continuation.singular`).
+
+    Attributes
+    ----------
+    residual : callable
+        The user's function.
+    """
+
+    def __init__(self, residual):
+        self.residual = residual
+        self.__name__ = getattr(residual, "__name__", type(residual).__name__)
+
+    def __call__(self, u, lam):
+        if isinstance(u, np.ndarray):
+            if u.dtype == object:
+                u = series_array(u)
+        elif any(isinstance(x, SeriesOps) for x in u):
+            u = series_array(u)
+        else:
+            u = np.asarray(u, dtype=float)
+        return self.residual(u, lam)
+
+    def __repr__(self):
+        return f"ArrayResidual({self.residual!r})"
 
 
 class Problem:
@@ -76,7 +112,7 @@ class Problem:
         self.state_names = state_names
         self.params = MappingProxyType(dict(params or {}))
         self.name = name or getattr(residual, "__name__", "problem")
-        self.func = residual
+        self.func = residual if isinstance(residual, ArrayResidual) else ArrayResidual(residual)
         if periods is None:
             periods = [None] * (self.n + 1)
         periods = list(periods)
@@ -91,7 +127,8 @@ class Problem:
             per[j] = float(p)
         self.periods = per
         if _tape is None:  # (a ready tape is passed by derived problems that patch constants)
-            tape = trace(residual, self.n + 1, call=lambda x: residual(x[:-1], x[-1]))
+            func = self.func
+            tape = trace(func, self.n + 1, call=lambda x: func(x[:-1], x[-1]))
         else:
             tape = _tape
         if tape.n_out != self.n:

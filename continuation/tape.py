@@ -15,9 +15,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import _kernels as K
-from ._seriesops import SeriesOps
+from ._seriesops import SeriesArray, SeriesOps, series_array
 from .errors import TaylorDomainError
-from ..errors import InputError, InputTypeError
+from ..errors import FlexkinError, InputError, InputTypeError
 
 
 class _Builder:
@@ -236,8 +236,19 @@ def trace(func, n_in: int, *, call=None) -> Tape:
         How to call ``func`` with the list of tracers.
     """
     b = _Builder()
-    inputs = [Tracer(b, b.add(K.INPUT)) for _ in range(n_in)]
-    result = call(inputs) if call is not None else func(*inputs)
+    inputs = series_array([Tracer(b, b.add(K.INPUT)) for _ in range(n_in)])
+    try:
+        result = call(inputs) if call is not None else func(*inputs)
+    except FlexkinError:
+        raise
+    except (TypeError, ValueError) as e:
+        if "dtype('O')" in str(e) or "dtype=object" in str(e) or "type object" in str(e):
+            raise InputTypeError(
+                f"a function called by the traced function does not accept an array of "
+                f"traced values (an object array): {e}. Use the numpy functions listed in "
+                f"continuation.tape (a scipy.sparse matrix A: write u @ A.T, which scipy "
+                f"leaves to the array of traced values, not A @ u)") from e
+        raise
     if isinstance(result, SeriesOps) or np.isscalar(result):
         result = [result]
     outs = []

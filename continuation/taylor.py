@@ -24,9 +24,9 @@ import math
 import numpy as np
 
 from . import _kernels as K
-from ._seriesops import SeriesOps, _is_real
+from ._seriesops import SeriesArray, SeriesOps, _is_real, series_array
 from .errors import TaylorDomainError
-from ..errors import InputError
+from ..errors import InputError, InputTypeError
 
 _EMPTY = {}
 
@@ -82,6 +82,30 @@ class Taylor(SeriesOps):
         c = np.zeros(order + 1)
         c[0] = float(value)
         return cls(c)
+
+    @classmethod
+    def array(cls, coeffs) -> SeriesArray:
+        """An array of series from their coefficients.
+
+        Parameters
+        ----------
+        coeffs : array_like, shape (K + 1, *shape)
+            ``coeffs[k]`` holds the order-k coefficients of every element.
+
+        Returns
+        -------
+        SeriesArray, shape ``shape``
+            An object array of :class:`Taylor` (what a residual receives as
+            ``u``); :func:`coefficients` is the inverse.
+        """
+        c = np.asarray(coeffs, dtype=float)
+        if c.ndim < 1 or c.shape[0] < 1:
+            raise InputError(f"`coeffs` must have shape (K+1, ...), got {c.shape}")
+        if not np.all(np.isfinite(c)):
+            raise InputError("`coeffs` must be finite")
+        flat = c.reshape(c.shape[0], -1)
+        out = series_array([_wrap(flat[:, j].copy()) for j in range(flat.shape[1])])
+        return out.reshape(c.shape[1:])
 
     @property
     def order(self) -> int:
@@ -177,10 +201,45 @@ class Taylor(SeriesOps):
         return f"Taylor({np.array2string(self.coeffs, precision=6, separator=', ')})"
 
 
+def coefficients(values, order: int | None = None) -> np.ndarray:
+    """The coefficients of an array of series (the inverse of :meth:`Taylor.array`).
+
+    Parameters
+    ----------
+    values : array_like of Taylor or numbers, shape ``shape``
+        Numbers are constant series.
+    order : int, optional
+        Truncation order ``K`` (default: the highest order among the series).
+
+    Returns
+    -------
+    (K + 1, *shape) ndarray
+    """
+    a = np.asarray(values, dtype=object) if not isinstance(values, np.ndarray) else values
+    items = list(a.flat)
+    orders = [x.order for x in items if isinstance(x, Taylor)]
+    if order is None:
+        if not orders:
+            raise InputError("`order` is needed when no element of `values` is a Taylor series")
+        order = max(orders)
+    order = _check_order(order)
+    out = np.zeros((order + 1, len(items)))
+    for j, x in enumerate(items):
+        if isinstance(x, Taylor):
+            m = min(x.coeffs.size, order + 1)
+            out[:m, j] = x.coeffs[:m]
+        elif _is_real(x) or isinstance(x, (int, float, np.number)):
+            out[0, j] = float(x)
+        else:
+            raise InputTypeError(f"element {j} of `values` is {type(x).__name__}, expected a "
+                                 "Taylor series or a number")
+    return out.reshape((order + 1,) + a.shape)
+
+
 def _wrap(c):
     t = object.__new__(Taylor)
     t.coeffs = c
     return t
 
 
-__all__ = ["Taylor", "_is_real"]
+__all__ = ["Taylor", "coefficients", "_is_real"]
