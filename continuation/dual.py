@@ -41,6 +41,10 @@ without duals (``a._binary(ASIN, s)`` when ``a`` is a series), so tracing
 ``R`` on duals of tracers records the tape of ``R`` plus the tape of its
 linearisation.
 
+Arrays of duals (a :class:`~continuation.tape.SeriesArray`, as a residual
+receives ``u``) support the same numpy array functions as arrays of tracers
+or Taylor series (see :mod:`continuation.tape`).
+
 The main use: the directional derivative ``R_u(u, lam) v`` of a user residual as
 a new tape (see :func:`jvp_tape`), from which the extended systems of
 :mod:`continuation.singular` are built.
@@ -48,7 +52,7 @@ a new tape (see :func:`jvp_tape`), from which the extended systems of
 Examples
 --------
 >>> import numpy as np
->>> from continuation.dual import Dual
+>>> from flexkin.continuation.dual import Dual
 >>> y = np.sin(Dual(0.5, 1.0)) * 2.0 + Dual(3.0, 0.0) ** 2   # d/dx at x = 0.5
 >>> round(y.value, 12), round(y.deriv, 12)
 (9.958851077208, 1.755165123781)
@@ -61,7 +65,7 @@ import math
 import numpy as np
 
 from . import _kernels as K
-from ._seriesops import SeriesOps, _is_real
+from ._seriesops import SeriesOps, _is_real, series_array
 from .errors import TaylorDomainError
 from .tape import Tape, trace
 from ..errors import InputTypeError
@@ -400,7 +404,7 @@ def jvp_tape(problem) -> Tape:
     func = problem.func
 
     def call(x):
-        u = [Dual(x[i], x[n + 1 + i]) for i in range(n)]
+        u = series_array([Dual(x[i], x[n + 1 + i]) for i in range(n)])  # array code works
         lam = Dual(x[n], x[2 * n + 1])
         out = func(u, lam)
         out = list(np.ravel(np.asarray(out, dtype=object)))

@@ -73,9 +73,11 @@ class Problem:
     Parameters
     ----------
     residual : callable
-        ``residual(u, lam) -> sequence of n values``; ``u`` is a sequence of n
-        scalars. Must use only operators and numpy ufuncs on its inputs (no
-        ``math.*``, no branching on the inputs).
+        ``residual(u, lam) -> n values`` (a list, tuple or array); ``u`` is a
+        numpy array of shape ``(n,)`` (of tracers while the residual is
+        traced, of floats or Taylor series when you call it yourself) and
+        ``lam`` a scalar. Write it with operators, numpy ufuncs and the array
+        functions listed below; no ``math.*``, no branching on the inputs.
     n : int
         State size.
     lam_name : str
@@ -96,6 +98,34 @@ class Problem:
     The unknown of the continuation is ``U = (u, lam)`` in R^(n+1); Jacobians
     returned here are ``dR/dU`` of shape ``(n, n + 1)``, the last column being
     ``dR/dlam``.
+
+    **Writing the residual.** Scalar code (``x, y = u``; ``u[0] * u[1]``) and
+    numpy array code both work, and the same function runs on floats, on
+    :class:`~continuation.taylor.Taylor` arrays and on tracers. Supported on
+    the state array: slicing and slice assignment into an object array
+    (``r = np.zeros_like(u)``, ``np.empty(n, dtype=object)``; not
+    ``np.zeros(n)``), the elementwise ufuncs, ``A @ u`` / ``np.dot(A, u)``
+    with a constant float matrix (``u @ A.T`` for ``scipy.sparse``),
+    ``np.concatenate``, ``stack``, ``hstack``, ``vstack``, ``pad``, ``roll``,
+    ``diff``, ``sum``, ``cumsum``, ``mean``, ``where`` (constant mask),
+    ``linalg.norm`` and the shape functions; the complete list is in
+    :mod:`continuation.tape`. Anything else raises
+    :class:`~continuation.tape.UnsupportedFunctionError` naming the
+    function and what to write instead.
+
+    Examples
+    --------
+    The 1-D Bratu problem ``u'' + lam exp(u) = 0``, ``u(0) = u(1) = 0``, by
+    second differences; the same function evaluates on floats:
+
+    >>> import numpy as np
+    >>> n = 10; h = 1.0 / (n + 1)
+    >>> def bratu(u, lam):
+    ...     return np.diff(np.pad(u, 1), 2) / h**2 + lam * np.exp(u)
+    >>> p = Problem(bratu, n)
+    >>> u = np.linspace(0.1, 0.2, n)
+    >>> bool(np.allclose(p.residual(u, 2.0), bratu(u, 2.0)))
+    True
     """
 
     def __init__(self, residual, n, *, lam_name="lam", state_names=None, params=None, name=None,

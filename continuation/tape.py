@@ -6,6 +6,45 @@ appends a node to a :class:`Tape`. The tape is plain data (integer opcodes,
 argument indices, constants) that the compiled kernels of
 :mod:`continuation._kernels` evaluate at any Taylor order, so the Python
 interpreter never runs per coefficient.
+
+Array code
+----------
+The inputs reach the function as a :class:`SeriesArray` (an object array of
+tracers), so a residual may be written as numpy array code; it then runs
+unchanged on float arrays, on arrays of :class:`~continuation.taylor.Taylor`
+series (:meth:`Taylor.array`) and on tracers. Supported:
+
+* indexing, slicing, slice assignment (``r[1:] += u[:-1]``) into an object
+  array: ``np.zeros_like(u)``, ``u.copy()``, ``np.empty(n, dtype=object)``,
+  ``np.zeros(n, dtype=object)`` (not ``np.zeros(n)``: a float array cannot
+  hold series);
+* operators and the ufuncs ``add subtract multiply divide power negative
+  positive square reciprocal absolute sqrt cbrt exp expm1 log log1p log2 log10
+  sin cos tan arcsin arccos arctan arctan2 hypot sinh cosh tanh`` (with
+  ``out=``, and ``.sum()``/``np.add.reduce``-style reductions of ``+``, ``*``);
+* ``A @ u``, ``u @ A``, ``np.dot(A, u)``, ``np.matmul`` with a constant float
+  matrix ``A`` (zero entries cost nothing, unit entries no product); a
+  ``scipy.sparse`` matrix as ``u @ A.T`` (scipy's own ``A @ u`` rejects object
+  arrays);
+* ``np.concatenate stack hstack vstack column_stack append insert delete pad``
+  (modes ``constant edge wrap reflect symmetric``) ``roll flip fliplr flipud
+  reshape ravel transpose swapaxes moveaxis squeeze expand_dims atleast_1d
+  atleast_2d copy take split array_split tile repeat broadcast_to diag diagonal
+  zeros_like ones_like empty_like full_like shape ndim size``;
+* ``np.diff sum cumsum mean trace dot inner outer prod cross``;
+* ``np.where(mask, a, b)`` with a constant mask (from indices or parameters);
+* ``np.linalg.norm(x)`` (Euclidean/Frobenius: ``sqrt(sum(x * x))``, not
+  analytic at ``x = 0``).
+
+Any other numpy function met with a series raises
+:class:`UnsupportedFunctionError` (an
+:class:`~flexkin.errors.InputTypeError`) naming the function and what to
+write instead: functions that compare values (``np.sort``, ``np.argmax``,
+``np.max``, ``np.maximum``, ``np.clip``, ``np.floor``, ``<`` ...) have no
+place in an analytic residual; ``np.linalg.solve``/``inv`` run on float
+matrices only (precompute with a constant matrix, or add the solution to the
+unknowns). Under the hood every array operation records scalar nodes, one per
+element (a product with a constant matrix, one per nonzero).
 """
 
 from __future__ import annotations
@@ -15,7 +54,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import _kernels as K
-from ._seriesops import SeriesArray, SeriesOps, series_array
+from ._seriesops import (SUPPORTED_NAMES, SeriesArray, SeriesOps,  # noqa: F401
+                         UnsupportedFunctionError, series_array)
 from .errors import TaylorDomainError
 from ..errors import FlexkinError, InputError, InputTypeError
 
@@ -227,16 +267,29 @@ def trace(func, n_in: int, *, call=None) -> Tape:
     Parameters
     ----------
     func : callable
-        Called as ``call(inputs)`` (default ``func(*inputs)``) with ``n_in``
-        :class:`Tracer` objects; must return a scalar or a sequence of them
-        (plain numbers are allowed and become constants).
+        Called as ``call(inputs)`` (default ``func(*inputs)``) with ``inputs``
+        a :class:`SeriesArray` of ``n_in`` :class:`Tracer` objects; must return
+        a scalar or a sequence/array of them (plain numbers are allowed and
+        become constants). See the module docstring for the numpy functions
+        it may use.
     n_in : int
         Number of inputs.
     call : callable, optional
-        How to call ``func`` with the list of tracers.
+        How to call ``func`` with the array of tracers.
+
+    Raises
+    ------
+    UnsupportedFunctionError
+        ``func`` called a numpy function that cannot run on series (the
+        message names it and what to write instead).
+    InputTypeError
+        A value cannot become a tracer operation (``float(x)``, ``math.*``,
+        storing a tracer into a float array, a library routine that accepts
+        float arrays only).
     """
     b = _Builder()
-    inputs = series_array([Tracer(b, b.add(K.INPUT)) for _ in range(n_in)])
+    tracers = [Tracer(b, b.add(K.INPUT)) for _ in range(n_in)]
+    inputs = series_array(tracers)  # the caller may write into it: `tracers` stays intact
     try:
         result = call(inputs) if call is not None else func(*inputs)
     except FlexkinError:
@@ -258,7 +311,7 @@ def trace(func, n_in: int, *, call=None) -> Tape:
                 raise InputError(f"output {k} comes from another trace")
             outs.append(y.i)
         elif isinstance(y, (int, float, np.floating, np.integer)) and not isinstance(y, bool):
-            outs.append(inputs[0]._lift(float(y)).i if n_in else b.add(K.CONST, p=float(y)))
+            outs.append(tracers[0]._lift(float(y)).i if n_in else b.add(K.CONST, p=float(y)))
         else:
             raise InputTypeError(f"output {k} of the traced function is {type(y).__name__}, "
                             "expected a number or a value computed from the inputs")

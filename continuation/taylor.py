@@ -10,7 +10,7 @@ therefore runs unchanged on floats and on series.
 Examples
 --------
 >>> import numpy as np
->>> from continuation import Taylor
+>>> from flexkin.continuation import Taylor
 >>> t = Taylor.variable(0.0, order=5)          # t
 >>> s = np.sin(t) ** 2 + np.cos(t) ** 2
 >>> np.allclose(s.coeffs, [1, 0, 0, 0, 0, 0])

@@ -20,6 +20,8 @@ relative); unsupported functions raise an error that names the function.
 
 from __future__ import annotations
 
+import doctest
+
 import numpy as np
 import pytest
 import scipy.optimize
@@ -28,8 +30,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from flexkin.continuation import Problem, Taylor, continue_branch, trace
-from flexkin.continuation._seriesops import (SUPPORTED_NAMES, SeriesArray,
-                                             UnsupportedFunctionError)
+from flexkin.continuation.tape import SUPPORTED_NAMES, SeriesArray, UnsupportedFunctionError
 from flexkin.continuation.dual import jvp_tape
 from flexkin.continuation.singular import SingularCurveProblem
 from flexkin.continuation.taylor import coefficients
@@ -450,3 +451,11 @@ def test_nonlinear_array_functions_match_series_products(C):
     e = np.empty_like(x)
     assert e.shape == x.shape and e.dtype == object
     assert (np.shape(x), np.ndim(x), np.size(x)) == ((M,), 1, M)
+
+
+def test_docstring_examples_run():
+    import flexkin.continuation.problem as problem_module
+    import flexkin.continuation.taylor as taylor_module
+    for mod in (problem_module, taylor_module):
+        result = doctest.testmod(mod)
+        assert result.attempted > 0 and result.failed == 0
