@@ -262,6 +262,12 @@ class SeriesOps:
     def square(self):
         return self._unary(K.SQR)
 
+    def deg2rad(self):
+        return self * (math.pi / 180.0)
+
+    def rad2deg(self):
+        return self * (180.0 / math.pi)
+
     def reciprocal(self):
         return self._unary(K.RDIVC, 1.0)
 
@@ -289,7 +295,8 @@ class SeriesOps:
         "sin": "sin", "cos": "cos", "tan": "tan", "sinh": "sinh", "cosh": "cosh",
         "tanh": "tanh", "arcsin": "arcsin", "arccos": "arccos", "arctan": "arctan",
         "arctan2": "arctan2", "hypot": "hypot", "square": "square", "absolute": "__abs__",
-        "reciprocal": "reciprocal", "cbrt": "cbrt",
+        "reciprocal": "reciprocal", "cbrt": "cbrt", "deg2rad": "deg2rad", "radians": "deg2rad",
+        "rad2deg": "rad2deg", "degrees": "rad2deg",
     }
     _REFLECTED = {"add": "__radd__", "subtract": "__rsub__", "multiply": "__rmul__",
                   "true_divide": "__rtruediv__", "divide": "__rtruediv__",
@@ -306,13 +313,14 @@ class SeriesOps:
 
     def __array_ufunc__(self, ufunc, method, *inputs, **kwargs):
         if kwargs.get("out") is not None or method != "__call__" or any(
-                isinstance(x, np.ndarray) and x.ndim > 0 for x in inputs):
+                isinstance(x, np.ndarray) and (x.ndim > 0 or x.dtype == object)
+                for x in inputs):
             # an array among the operands (or out=, reduce, ...): one series
             # operation per element, the result an array of series
             return _array_ufunc(ufunc, method, inputs, kwargs)
         name = self._UFUNCS.get(ufunc.__name__)
         if name is None:
-            raise UnsupportedFunctionError(f"np.{ufunc.__name__}", _ufunc_hint(ufunc.__name__))
+            raise UnsupportedFunctionError(_ufunc_name(ufunc), _ufunc_hint(ufunc.__name__))
         if len(inputs) == 1:
             return getattr(inputs[0], name)()
         a, b = inputs
@@ -485,9 +493,11 @@ _HINTS = {
                      "matrix_rank", "cond", "tensorsolve", "tensorinv"), _LINALG),
     "matrix_norm": "write np.sqrt(np.sum(A * A)) (not analytic where A = 0)",
     "vector_norm": "write np.sqrt(np.sum(u * u)) (not analytic where u = 0)",
-    "convolve": "write the stencil with slices or np.diff/np.roll, or as A @ u with a constant "
-                "matrix A",
-    "correlate": "write the stencil with slices or np.roll, or as A @ u with a constant matrix A",
+    "gradient": "write the differences with slices or np.diff (np.gradient's edge formulas "
+                "are u[1] - u[0] and u[-1] - u[-2])",
+    "linspace": "write lo + (hi - lo) * np.linspace(0.0, 1.0, n) (a constant grid times series)",
+    "var": "write np.mean((x - np.mean(x)) ** 2)",
+    "std": "write np.sqrt(np.mean((x - np.mean(x)) ** 2)) (not analytic where x is constant)",
     "vdot": "write np.dot(a, b) (the series are real)",
     "conjugate": "the series are real: drop the conjugate",
     "real": "the series are real: drop np.real",
@@ -499,6 +509,13 @@ def _fallback_hint() -> str:
     return ("use the supported numpy functions (" + ", ".join(sorted(SUPPORTED_NAMES))
             + "), the ufuncs (" + ", ".join(sorted(SeriesOps._UFUNCS)) + ", matmul)"
             ", slices and elementwise arithmetic")
+
+
+def _ufunc_name(ufunc) -> str:
+    """``np.exp`` for a numpy ufunc; the bare name (``expit (a ufunc)``) for others
+    (scipy.special, np.frompyfunc), whose module numpy does not record."""
+    name = ufunc.__name__
+    return f"np.{name}" if getattr(np, name, None) is ufunc else f"{name} (a ufunc)"
 
 
 def _ufunc_hint(name: str) -> str:
@@ -532,7 +549,7 @@ def _array_ufunc(ufunc, method, inputs, kwargs):
     out = kwargs.pop("out", None)
     if isinstance(out, tuple):
         if len(out) != 1:
-            raise UnsupportedFunctionError(f"np.{name}", "ufuncs with several outputs are not "
+            raise UnsupportedFunctionError(_ufunc_name(ufunc), "ufuncs with several outputs are not "
                                            "supported on series")
         out = out[0]
     # series scalars as 0-d object arrays: the elementwise ufunc must not dispatch
@@ -540,8 +557,8 @@ def _array_ufunc(ufunc, method, inputs, kwargs):
     plain = tuple(_object_scalar(x) if isinstance(x, SeriesOps) else x for x in _plain(inputs))
     supported = name in SeriesOps._UFUNCS or name == "matmul"
     if not supported and _holds_series(*plain):
-        raise UnsupportedFunctionError(f"np.{name}" if method == "__call__"
-                                       else f"np.{name}.{method}", _ufunc_hint(name))
+        raise UnsupportedFunctionError(_ufunc_name(ufunc) if method == "__call__"
+                                       else f"{_ufunc_name(ufunc)}.{method}", _ufunc_hint(name))
     if name == "matmul" and method == "__call__":
         if kwargs:
             raise UnsupportedFunctionError(
@@ -717,9 +734,10 @@ _STRUCTURAL = ("concatenate", "stack", "hstack", "vstack", "column_stack", "appe
                "expand_dims", "atleast_1d", "atleast_2d", "copy", "zeros_like", "ones_like",
                "empty_like", "full_like", "take", "split", "array_split", "tile", "repeat",
                "broadcast_to", "insert", "delete", "where", "shape", "ndim", "size",
-               "moveaxis", "swapaxes", "diag", "diagonal")
-_LINEAR = ("diff", "sum", "cumsum", "mean", "dot", "inner", "outer", "trace")
-_NONLINEAR = ("prod", "cross")
+               "moveaxis", "swapaxes", "diag", "diagonal", "block", "triu", "tril")
+_LINEAR = ("diff", "sum", "cumsum", "mean", "average", "dot", "inner", "outer", "trace",
+           "tensordot", "kron", "einsum", "convolve", "correlate")
+_NONLINEAR = ("prod", "cumprod", "cross", "polyval")
 
 #: Names of the numpy functions (``np.<name>``) that run on arrays of series.
 SUPPORTED_NAMES = frozenset(_STRUCTURAL + _LINEAR + _NONLINEAR + ("linalg.norm",))

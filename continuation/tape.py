@@ -20,7 +20,8 @@ series (:meth:`Taylor.array`) and on tracers. Supported:
   hold series);
 * operators and the ufuncs ``add subtract multiply divide power negative
   positive square reciprocal absolute sqrt cbrt exp expm1 log log1p log2 log10
-  sin cos tan arcsin arccos arctan arctan2 hypot sinh cosh tanh`` (with
+  sin cos tan arcsin arccos arctan arctan2 hypot sinh cosh tanh deg2rad radians
+  rad2deg degrees`` (with
   ``out=``, and ``.sum()``/``np.add.reduce``-style reductions of ``+``, ``*``);
 * ``A @ u``, ``u @ A``, ``np.dot(A, u)``, ``np.matmul`` with a constant float
   matrix ``A`` (zero entries cost nothing, unit entries no product); a
@@ -30,8 +31,9 @@ series (:meth:`Taylor.array`) and on tracers. Supported:
   (modes ``constant edge wrap reflect symmetric``) ``roll flip fliplr flipud
   reshape ravel transpose swapaxes moveaxis squeeze expand_dims atleast_1d
   atleast_2d copy take split array_split tile repeat broadcast_to diag diagonal
-  zeros_like ones_like empty_like full_like shape ndim size``;
-* ``np.diff sum cumsum mean trace dot inner outer prod cross``;
+  block triu tril zeros_like ones_like empty_like full_like shape ndim size``;
+* ``np.diff sum cumsum mean average trace dot inner outer tensordot kron einsum
+  convolve correlate`` (linear) and ``np.prod cumprod cross polyval``;
 * ``np.where(mask, a, b)`` with a constant mask (from indices or parameters);
 * ``np.linalg.norm(x)`` (Euclidean/Frobenius: ``sqrt(sum(x * x))``, not
   analytic at ``x = 0``).

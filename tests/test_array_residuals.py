@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 import scipy.optimize
 import scipy.sparse
+import scipy.special
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -293,6 +294,16 @@ LINEAR = {
     "array_split": lambda x: np.array_split(x, 4)[0],
     "broadcast_to": lambda x: np.broadcast_to(x, (2, M)),
     "diagonal": lambda x: np.diagonal(np.reshape(x, (2, 3))),
+    "block": lambda x: np.block([[np.reshape(x[:4], (2, 2)), np.zeros((2, 1))], [x[4:5], x[:2]]]),
+    "triu_tril": lambda x: np.triu(np.outer(B[:, 1], x)) - np.tril(np.outer(x[:4], B[0])),
+    "average": lambda x: np.average(x, weights=np.arange(1.0, M + 1)),
+    "tensordot": lambda x: np.tensordot(B, np.reshape(x, (M, 1)), axes=1),
+    "kron": lambda x: np.kron(B[0, :2], x),
+    "einsum": lambda x: np.einsum("ij,j->i", B, x),
+    "convolve": lambda x: np.convolve(x, [1.0, -2.0, 1.0], "same"),
+    "correlate": lambda x: np.correlate(x, [0.5, 0.0, 2.0], "full"),
+    "deg2rad": lambda x: np.deg2rad(x) + np.radians(x[::-1]),
+    "rad2deg": lambda x: np.rad2deg(x) - np.degrees(x[::-1]),
 }
 
 
@@ -361,7 +372,9 @@ UNSUPPORTED = [
     ("np.clip", lambda u, lam: np.clip(u, 0, 1) - lam),
     ("np.floor", lambda u, lam: np.floor(u) - lam),
     ("np.greater", lambda u, lam: np.where(u > 0, u, 0.0) - lam),
-    ("np.convolve", lambda u, lam: np.convolve(u, [1.0, -2.0, 1.0], "same") - lam),
+    ("np.gradient", lambda u, lam: np.gradient(u, 0.1) - lam),
+    ("np.linspace", lambda u, lam: np.linspace(0.0, lam, 4) - u),
+    ("expit (a ufunc)", lambda u, lam: scipy.special.expit(u) - lam),
     ("np.pad", lambda u, lam: np.pad(u, 1, mode="linear_ramp")[1:-1] - lam),
 ]
 
@@ -438,10 +451,16 @@ def test_scalar_residuals_keep_their_list_form():
 @settings(max_examples=10, deadline=None)
 @given(C=coeff_arrays)
 def test_nonlinear_array_functions_match_series_products(C):
-    """np.prod, np.cross and the like-constructors against products of Taylor series."""
+    """np.prod, np.cumprod, np.polyval, np.cross and the like-constructors against
+    products of Taylor series."""
     x = Taylor.array(C)
     p = np.prod(x[:3])
     assert np.allclose(p.coeffs, (x[0] * x[1] * x[2]).coeffs, rtol=1e-13, atol=1e-13)
+    cp = np.cumprod(x[:3])
+    assert np.allclose(cp[2].coeffs, p.coeffs, rtol=1e-13, atol=1e-13)
+    pv = np.polyval([2.0, -1.0, 0.5], x[0])
+    assert np.allclose(pv.coeffs, (2.0 * x[0] * x[0] - x[0] + 0.5).coeffs, rtol=1e-13,
+                       atol=1e-13)
     c = np.cross(x[:3], x[3:])
     ref = [x[1] * x[5] - x[2] * x[4], x[2] * x[3] - x[0] * x[5], x[0] * x[4] - x[1] * x[3]]
     for a, b in zip(c, ref):
