@@ -549,8 +549,8 @@ def _array_ufunc(ufunc, method, inputs, kwargs):
     out = kwargs.pop("out", None)
     if isinstance(out, tuple):
         if len(out) != 1:
-            raise UnsupportedFunctionError(_ufunc_name(ufunc), "ufuncs with several outputs are not "
-                                           "supported on series")
+            raise UnsupportedFunctionError(
+                _ufunc_name(ufunc), "ufuncs with several outputs are not supported on series")
         out = out[0]
     # series scalars as 0-d object arrays: the elementwise ufunc must not dispatch
     # back to their __array_ufunc__
@@ -607,8 +607,10 @@ def _rows(A):
 def _combination(idx, vals, column):
     """``sum_j vals[j] * column[idx[j]]`` over the stored nonzeros, in index order.
 
-    Equal, in floating point, to the dense sum (adding ``0 * x`` changes nothing
-    for a finite ``x``); unit coefficients cost no multiplication.
+    Equal, in floating point, to numpy's dense object matmul (adding ``0 * x``
+    changes nothing for a finite ``x``); unit coefficients cost no multiplication.
+    This is the one place where a product with a constant matrix becomes tape
+    nodes (one per nonzero): an array-level node would replace it.
     """
     acc = None
     for j, a in zip(idx.tolist(), vals.tolist()):
@@ -643,8 +645,6 @@ def _matmul(a, b):
     """``a @ b``: products with a constant matrix skip its zeros; anything else is
     numpy's object matmul."""
     a_obj, b_obj = _is_object(a), _is_object(b)
-    if a_obj and isinstance(a, SeriesOps) or b_obj and isinstance(b, SeriesOps):
-        raise InputError("matmul: a scalar operand is not allowed, use * for a scalar product")
     if b_obj and not a_obj and _is_constant_matrix(a) and len(a.shape) == 2:
         r = _linear(a, b)
         if r is not None:
@@ -660,8 +660,8 @@ def _matmul(a, b):
 
 
 def _matmul_sparse_other(a, b):
-    # a sparse matrix times something that is neither an object vector nor a
-    # constant (e.g. a 3-D array): densify, then numpy
+    # a sparse matrix with an operand that is not a 1-D/2-D array of series
+    # (a 3-D array, another sparse matrix): densify, then numpy
     a = a.toarray() if _issparse(a) else a
     b = b.toarray() if _issparse(b) else b
     return _matmul(a, b)
