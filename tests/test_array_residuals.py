@@ -21,6 +21,7 @@ relative); unsupported functions raise an error that names the function.
 from __future__ import annotations
 
 import doctest
+import pickle
 
 import numpy as np
 import pytest
@@ -386,6 +387,8 @@ def test_unsupported_functions_name_themselves(name, f):
         Problem(f, 4)
     assert e.value.function == name and f"`{name}`" in str(e.value)
     assert isinstance(e.value, InputTypeError) and e.value.hint
+    back = pickle.loads(pickle.dumps(e.value))  # errors cross process boundaries in studies
+    assert type(back) is UnsupportedFunctionError and str(back) == str(e.value)
     # ... and on eager Taylor arrays
     C = np.random.default_rng(1).normal(size=(3, 5))
     with pytest.raises(UnsupportedFunctionError) as e:
