@@ -9,6 +9,7 @@ import numpy as np
 
 from . import _kernels as K
 from .errors import ConvergenceError, SingularJacobianError
+from ._seriesops import SeriesOps, series_array
 from .tape import Tape, trace
 from ..errors import InputError, InputTypeError
 
@@ -26,6 +27,41 @@ def _check_positive(name, value):
     return float(value)
 
 
+class ArrayResidual:
+    """A user residual called with its state as an array (picklable wrapper).
+
+    ``ArrayResidual(f)(u, lam)`` calls ``f(u, lam)`` with ``u`` a numpy array
+    whatever sequence the caller passes: a :class:`SeriesArray` (object array)
+    when ``u`` holds series (tracers, Taylor series, duals), a float array
+    otherwise. A residual written with numpy array code (``u[1:] - u[:-1]``,
+    ``np.concatenate``, slice assignment) then behaves the same on every
+    caller, including those that build ``u`` as a list (the extended systems of
+    :mod:`continuation.singular`).
+
+    Attributes
+    ----------
+    residual : callable
+        The user's function.
+    """
+
+    def __init__(self, residual):
+        self.residual = residual
+        self.__name__ = getattr(residual, "__name__", type(residual).__name__)
+
+    def __call__(self, u, lam):
+        if isinstance(u, np.ndarray):
+            if u.dtype == object:
+                u = series_array(u)
+        elif any(isinstance(x, SeriesOps) for x in u):
+            u = series_array(u)
+        else:
+            u = np.asarray(u, dtype=float)
+        return self.residual(u, lam)
+
+    def __repr__(self):
+        return f"ArrayResidual({self.residual!r})"
+
+
 class Problem:
     """A one-parameter nonlinear problem ``R(u, lam) = 0``, ``u`` in R^n.
 
@@ -37,9 +73,11 @@ class Problem:
     Parameters
     ----------
     residual : callable
-        ``residual(u, lam) -> sequence of n values``; ``u`` is a sequence of n
-        scalars. Must use only operators and numpy ufuncs on its inputs (no
-        ``math.*``, no branching on the inputs).
+        ``residual(u, lam) -> n values`` (a list, tuple or array); ``u`` is a
+        numpy array of shape ``(n,)`` (of tracers while the residual is
+        traced, of floats or Taylor series when you call it yourself) and
+        ``lam`` a scalar. Write it with operators, numpy ufuncs and the array
+        functions listed below; no ``math.*``, no branching on the inputs.
     n : int
         State size.
     lam_name : str
@@ -60,6 +98,34 @@ class Problem:
     The unknown of the continuation is ``U = (u, lam)`` in R^(n+1); Jacobians
     returned here are ``dR/dU`` of shape ``(n, n + 1)``, the last column being
     ``dR/dlam``.
+
+    **Writing the residual.** Scalar code (``x, y = u``; ``u[0] * u[1]``) and
+    numpy array code both work, and the same function runs on floats, on
+    :class:`~continuation.taylor.Taylor` arrays and on tracers. Supported on
+    the state array: slicing and slice assignment into an object array
+    (``r = np.zeros_like(u)``, ``np.empty(n, dtype=object)``; not
+    ``np.zeros(n)``), the elementwise ufuncs, ``A @ u`` / ``np.dot(A, u)``
+    with a constant float matrix (``u @ A.T`` for ``scipy.sparse``),
+    ``np.concatenate``, ``stack``, ``hstack``, ``vstack``, ``pad``, ``roll``,
+    ``diff``, ``sum``, ``cumsum``, ``mean``, ``where`` (constant mask),
+    ``linalg.norm`` and the shape functions; the complete list is in
+    :mod:`continuation.tape`. Anything else raises
+    :class:`~continuation.tape.UnsupportedFunctionError` naming the
+    function and what to write instead.
+
+    Examples
+    --------
+    The 1-D Bratu problem ``u'' + lam exp(u) = 0``, ``u(0) = u(1) = 0``, by
+    second differences; the same function evaluates on floats:
+
+    >>> import numpy as np
+    >>> n = 10; h = 1.0 / (n + 1)
+    >>> def bratu(u, lam):
+    ...     return np.diff(np.pad(u, 1), 2) / h**2 + lam * np.exp(u)
+    >>> p = Problem(bratu, n)
+    >>> u = np.linspace(0.1, 0.2, n)
+    >>> bool(np.allclose(p.residual(u, 2.0), bratu(u, 2.0)))
+    True
     """
 
     def __init__(self, residual, n, *, lam_name="lam", state_names=None, params=None, name=None,
@@ -76,7 +142,7 @@ class Problem:
         self.state_names = state_names
         self.params = MappingProxyType(dict(params or {}))
         self.name = name or getattr(residual, "__name__", "problem")
-        self.func = residual
+        self.func = residual if isinstance(residual, ArrayResidual) else ArrayResidual(residual)
         if periods is None:
             periods = [None] * (self.n + 1)
         periods = list(periods)
@@ -91,7 +157,8 @@ class Problem:
             per[j] = float(p)
         self.periods = per
         if _tape is None:  # (a ready tape is passed by derived problems that patch constants)
-            tape = trace(residual, self.n + 1, call=lambda x: residual(x[:-1], x[-1]))
+            func = self.func
+            tape = trace(func, self.n + 1, call=lambda x: func(x[:-1], x[-1]))
         else:
             tape = _tape
         if tape.n_out != self.n:
