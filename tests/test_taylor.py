@@ -469,11 +469,13 @@ def test_exp_log_and_sqrt_square(x0, shape):
 
 @FAST
 @given(x0=floats(-5, 5), shape=input_shape)
+@example(x0=-5.0, shape=(0.5, 0.08203125))  # found once: error 1.7e-12 from the conditioning
 def test_log_exp(x0, shape):
     x = poly([x0, *shape])
     e, em = np.exp(x), np.expm1(x)
     assert_identity(np.log(e), x, math.inf, e)
-    assert_identity(np.log1p(em), x, math.inf, em)
+    # log1p at em0 = expm1(x0) amplifies relative errors by 1/(1 + em0) = exp(-x0)
+    assert_identity(np.log1p(em), x, math.inf, em, tol=1e-12 * max(1.0, math.exp(-x0)))
 
 
 @FAST
