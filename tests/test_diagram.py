@@ -77,7 +77,7 @@ def test_save_load_round_trip_is_lossless(diagram, loaded):
 
 def test_saved_file_is_json_with_format_tag(loaded):
     d = json.loads(loaded[2].read_text(encoding="utf-8"))
-    assert d["format"] == "flexkin-diagram/1"
+    assert d["format"] == "flexkin-diagram" and d["version"] == 2
     assert d["names"] == ["t11", "t21", "t12", "t22", "t13", "t23", "z"]
     assert len(d["branches"]) == 17 and len(d["points"]) == 19
 
