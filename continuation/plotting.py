@@ -96,19 +96,21 @@ def plot_branch(branch, ax=None, components=None, shift=None, mark_special=True,
     -------
     matplotlib.axes.Axes
         With one ``Line2D`` per component, in the order of ``components``,
-        labelled with the component name (and its shift); the x label is set to
-        ``lam_name`` if it was empty.
+        labelled with the component name (and its shift). Axis labels that
+        were empty are set: x to ``lam_name``, y to the plotted component names
+        (up to 3, else "state components"), with "(shifted)" if any is shifted
+        and "(rad)" on an axis whose components all have period ``2 pi``.
 
     Examples
     --------
     >>> import numpy as np
-    >>> from continuation import Problem, continue_branch
-    >>> from continuation.plotting import plot_branch
+    >>> from flexkin.continuation import Problem, continue_branch
+    >>> from flexkin.continuation.plotting import plot_branch
     >>> circle = Problem(lambda u, lam: [u[0] ** 2 + lam ** 2 - 1.0], 1)
     >>> b = continue_branch(circle, [1.0], 0.0, lam_range=(-2, 2))
     >>> ax = plot_branch(b, samples=50)
-    >>> len(ax.lines), ax.get_xlabel()
-    (1, 'lam')
+    >>> len(ax.lines), ax.get_xlabel(), ax.get_ylabel()
+    (1, 'lam', 'u0')
     """
     problem = branch.problem
     n = problem.n
@@ -144,7 +146,9 @@ def plot_branch(branch, ax=None, components=None, shift=None, mark_special=True,
 
     if ax is None:
         from matplotlib.figure import Figure
-        ax = Figure(figsize=(7.0, 5.0), layout="constrained").add_subplot()
+        fig = Figure(figsize=(6.5, 4.5))
+        fig.subplots_adjust(left=0.12, right=0.97, bottom=0.12, top=0.95)
+        ax = fig.add_subplot()
 
     if len(branch) == 0:
         return ax
@@ -164,6 +168,20 @@ def plot_branch(branch, ax=None, components=None, shift=None, mark_special=True,
             st = _marker_style(kind)
             ax.scatter(x, y, s=30, zorder=5, label=kind, **st)
 
+    periods = np.asarray(getattr(problem, "periods", np.zeros(n + 1)), dtype=float)
     if not ax.get_xlabel():
-        ax.set_xlabel(problem.lam_name)
+        ax.set_xlabel(problem.lam_name + (" (rad)" if _is_angle(periods[-1]) else ""))
+    if not ax.get_ylabel():
+        names = [problem.state_names[j] for j in idx]
+        text = ", ".join(names) if len(names) <= 3 else "state components"
+        if shifts.any():
+            text += " (shifted)"
+        if all(_is_angle(periods[j]) for j in idx):
+            text += " (rad)"
+        ax.set_ylabel(text)
     return ax
+
+
+def _is_angle(period) -> bool:
+    """A component of period 2 pi is an angle in radians."""
+    return abs(float(period) - 2.0 * np.pi) < 1e-12

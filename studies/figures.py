@@ -18,14 +18,22 @@ Only the object-oriented matplotlib API is used (``matplotlib.figure.Figure``,
 no ``pyplot``), so nothing depends on the backend. Branches are evaluated only
 through :meth:`DiagramBranch.states` / :meth:`DiagramBranch.sample`, so
 branches of kind ``"singular"`` (traced on an augmented system) are drawn like
-regular ones (dashed).
+regular ones (dashed when the diagram also has regular branches; when every
+branch is singular, as on the self-motion of the circle path, the lines are
+solid and the title says so).
+
+The figures are laid out for a paper page (7 in wide, fixed margins: no
+constrained layout), the letters A, B, ... are placed next to a square of their
+state on the branch they name where they overlap no other letter, a periodic
+``lam`` spans exactly one period, and curves cut at a window edge are marked
+with small triangles pointing out of the window.
 
 Examples
 --------
 >>> import numpy as np
->>> from continuation import Problem
->>> from continuation.explore import explore
->>> from studies.figures import plot_diagram
+>>> from flexkin.continuation import Problem
+>>> from flexkin.continuation.explore import explore
+>>> from flexkin.studies.figures import plot_diagram
 >>> pitchfork = Problem(lambda u, lam: [u[0] * (lam - u[0] ** 2)], 1)
 >>> dg = explore(pitchfork, [0.0], -1.0, lam_range=(-1, 1))
 >>> ax = plot_diagram(dg)
@@ -58,6 +66,12 @@ START_STYLE = {"marker": "D", "s": 22, "facecolors": "white", "edgecolors": "0.3
 REFERENCE_COLOR = "tab:green"
 LEG_COLORS = ("tab:blue", "tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive")
 KIND_COLORS = ("tab:blue", "tab:orange", "tab:purple", "tab:brown")
+SINGULAR_DASH = "--"  # named styles, so that Line2D.get_linestyle() tells them apart
+SEPARATOR_DASH = ":"
+LABEL_FONTSIZE = 10
+LABEL_PAD = 0.12
+LEGEND_GAP_PT = 37.0  # from the bottom of the axes to the legend below it (ticks, x label)
+PAGE_WIDTH = 7.0  # inches: the figures fit the text width of a paper page
 COMPONENT_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple",
                     "tab:brown", "tab:pink", "tab:gray", "tab:olive", "tab:cyan")
 
@@ -87,7 +101,13 @@ class DiagramPlot:
     labels : dict
         ``{label: U}`` of the labelled states, ``U`` of shape (n + 1,).
     texts : dict
-        ``{label: Text}``.
+        ``{label: Annotation}``, each anchored (``.xy``) on a square of its state
+        on a curve of the branch it names.
+    label_branches : dict
+        ``{label: [branch id, ...]}``: the branches each label names.
+    cuts : list
+        The ends of the curves cut at a window edge: ``(lam, angle, axis, side)``
+        (see ``_polyline``), marked with small triangles pointing out of the window.
     """
 
     components: list
@@ -98,6 +118,8 @@ class DiagramPlot:
     markers: dict = field(default_factory=dict)
     labels: dict = field(default_factory=dict)
     texts: dict = field(default_factory=dict)
+    label_branches: dict = field(default_factory=dict)
+    cuts: list = field(default_factory=list)
 
 
 # --------------------------------------------------------------------------------------
@@ -282,12 +304,15 @@ def _representatives(value, window, tol) -> list[float]:
     return out
 
 
-def _polyline(x, xwin, y, ywin):
+def _polyline(x, xwin, y, ywin, cuts=None):
     """Join wrapped ``(x, y)`` samples, breaking the line (NaN) where either wraps.
 
     ``xwin``/``ywin`` are ``(wrapped, sheet, lo, period)`` or ``None``. At a
     break the line is continued to the window's edge on one side and restarted
-    from the opposite edge, at the linearly interpolated crossing.
+    from the opposite edge, at the linearly interpolated crossing. If ``cuts``
+    is a list, the two ends of every break are appended to it as ``(x, y,
+    axis, side)``: ``axis`` ``"x"`` or ``"y"``, the coordinate that wrapped,
+    ``side`` +1 at the window's upper edge, -1 at its lower one.
     """
     xs, ys = x[0], y[0]
     jumps = np.zeros(len(xs) - 1, dtype=bool)
@@ -312,15 +337,23 @@ def _polyline(x, xwin, y, ywin):
             t = 0.5 if dv == 0 else min(max((c - raw[i]) / dv, 0.0), 1.0)
             o = other[i] + t * (other[i + 1] - other[i])
             end_v, restart_v = c - a * period, c - b * period
+            up = 1 if b > a else -1
             if win is xwin:
                 out_x.append(np.array([end_v, np.nan, restart_v]))
                 out_y.append(np.array([o, np.nan, o]))
+                if cuts is not None:
+                    cuts.extend([(end_v, o, "x", up), (restart_v, o, "x", -up)])
             else:
                 out_x.append(np.array([o, np.nan, o]))
                 out_y.append(np.array([end_v, np.nan, restart_v]))
+                if cuts is not None:
+                    cuts.extend([(o, end_v, "y", up), (o, restart_v, "y", -up)])
         else:
             out_x.append(np.array([np.nan]))
             out_y.append(np.array([np.nan]))
+            if cuts is not None:  # both wrap in one step: mark the ends of the pieces
+                up = 1 if xwin[1][i + 1] > xwin[1][i] else -1
+                cuts.extend([(xs[i], ys[i], "x", up), (xs[i + 1], ys[i + 1], "x", -up)])
         start = i + 1
     out_x.append(xs[start:])
     out_y.append(ys[start:])
@@ -382,14 +415,17 @@ def auto_labels(diagram, max_labels: int = 8) -> dict:
     """Labels ``A, B, C, ...`` along one showcase branch, as in the paper's Fig. 3.
 
     The branch with the most special points on it (bifurcation points at its
-    ends, folds along it) is chosen; among equals, the one with the most
+    ends, folds along it) is chosen, among those at least 5 % as long as the
+    longest (a stub between two close points shows nothing); among equals, the one with the most
     distinct joint values at its middle (legs in different configurations,
     like the paper's B, C, D), then the one whose middle is closest,
     component by component, to the diagram's start point. It is oriented from
     the end nearest the start point. The labels are its special points in order
     and one regular point halfway (in arc-length) between consecutive ones; with
     fewer than two special points, regular points at 0, 1/3, 2/3 and 1 of the
-    branch. At most ``max_labels`` (regular points are dropped first).
+    branch. States closer than 1 % of the diagram's extent (max-norm, modulo the
+    periods) to an earlier label are not labelled again. At most ``max_labels``
+    (regular points are dropped first).
 
     Returns
     -------
@@ -404,9 +440,14 @@ def auto_labels(diagram, max_labels: int = 8) -> dict:
     U_start = start_pts[0].U if start_pts else diagram.branches[0].states(0.0)
     special_kinds = ("fold",)
     cand = []
+    longest = max(float(b.branch.length) for b in diagram.branches)
+    extent = 0.0
     for b in diagram.branches:
         length = float(b.branch.length)
         s_grid, states = b.sample(801)
+        extent = max(extent, float(np.max(np.ptp(states, axis=0))))
+        if length < 0.05 * longest:  # a stub between two close points shows nothing
+            continue
         anchors = []  # (s, point id)
         for end_id, s_end in ((b.start, 0.0), (b.end, length)):
             if end_id is not None and diagram.points[end_id].kind != "start":
@@ -440,23 +481,208 @@ def auto_labels(diagram, max_labels: int = 8) -> dict:
         specials = {round(s, 9): pid for s, pid in anchors}
         for frac in (0.0, 1 / 3, 2 / 3, 1.0):
             s = frac * length
-            items.append((s, (b.id, s), False))
+            if all(abs(s - s_sp) > 0.02 * length for s_sp in specials):
+                items.append((s, (b.id, s), False))
         for s, pid in specials.items():
             items.append((s, pid, True))
         items.sort(key=lambda it: it[0])
     if reverse:
         items = items[::-1]
-    # a closed branch (or a regular point on a special one) gives the same state twice
+    # a closed branch (or a regular point on a special one) gives the same state twice;
+    # states closer than 1 % of the diagram's extent would be drawn on top of each other
+    scale = max(extent, 1e-12)
     kept = []
     for it in items:
         U = resolve_label(diagram, it[1])
-        if all(float(np.max(np.abs(diagram.wrap(U - V)))) > 1e-6 for _, V in kept):
+        if all(float(np.max(np.abs(diagram.wrap(U - V)))) > 1e-2 * scale for _, V in kept):
             kept.append((it, U))
     items = [it for it, _ in kept]
     while len(items) > max_labels:
         regular = [k for k, it in enumerate(items) if not it[2]]
         items.pop(regular[len(regular) // 2] if regular else len(items) - 1)
     return {lab: where for lab, (_, where, _) in zip(_letters(), items)}
+
+
+# --------------------------------------------------------------------------------------
+# label placement
+# --------------------------------------------------------------------------------------
+def _count_line(diagram) -> str:
+    """``"17 branches, 2 bifurcation points, 16 folds"``, saying which are singular."""
+    nb, nbif, nf = len(diagram.branches), len(diagram.bifurcation_points), len(diagram.folds)
+    ns = sum(b.kind != "regular" for b in diagram.branches)
+    kinds = ""
+    if nb and ns == nb:
+        kinds = " (all curves of singular points)"
+    elif ns:
+        kinds = f" ({ns} curve{'s' * (ns != 1)} of singular points, dashed)"
+    return (f"{nb} branch{'es' * (nb != 1)}{kinds}, {nbif} bifurcation point{'s' * (nbif != 1)}, "
+            f"{nf} fold{'s' * (nf != 1)}")
+
+
+def _label_branches(diagram, where, U, labels) -> list[int]:
+    """Ids of the branches a label names, most relevant first.
+
+    A ``(branch id, s)`` label names its branch; a point id the branches through
+    the point, the one the other ``(branch id, s)`` labels are on first (the
+    showcase branch of :func:`auto_labels`); a state the branches passing
+    within ``1e-6`` of it.
+    """
+    if isinstance(where, tuple) and len(where) == 2 and len(diagram.names) != 2 and \
+            isinstance(where[0], (numbers.Integral, np.integer)):
+        return [int(where[0])]
+    if isinstance(where, (numbers.Integral, np.integer)) and not isinstance(where, bool):
+        through = list(diagram.points[int(where)].branches)
+        along = [int(w[0]) for w in labels.values() if isinstance(w, tuple) and len(w) == 2
+                 and isinstance(w[0], (numbers.Integral, np.integer))]
+        return sorted(through, key=lambda b: (-along.count(b), through.index(b)))
+    near = []
+    for b in diagram.branches:
+        _, states = b.sample(801)
+        d = float(np.min(np.max(np.abs(diagram.wrap(states - U)), axis=1)))
+        if d <= 1e-6 * max(1.0, float(np.max(np.abs(U)))):
+            near.append(b.id)
+    return near
+
+
+def _near_line(line, xy, ax, rel=2e-3) -> bool:
+    """Whether the point ``xy`` (data) lies on the drawn polyline ``line`` (within
+    ``rel`` of the data limits, measured to its segments)."""
+    if line is None:
+        return False
+    P = np.column_stack([np.asarray(line.get_xdata(), float), np.asarray(line.get_ydata(), float)])
+    lim = ax.dataLim
+    scale = np.array([max(lim.width, 1e-12), max(lim.height, 1e-12)])
+    P = P / scale
+    q = np.asarray(xy, float) / scale
+    a, b = P[:-1], P[1:]
+    ok = np.all(np.isfinite(a), axis=1) & np.all(np.isfinite(b), axis=1)
+    if not ok.any():
+        return False
+    a, b = a[ok], b[ok]
+    ab = b - a
+    t = np.clip(np.einsum("ij,ij->i", q - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab),
+                                                               1e-300), 0.0, 1.0)
+    d = np.linalg.norm(a + t[:, None] * ab - q, axis=1)
+    return bool(d.min() <= rel)
+
+
+def _text_box_pt(text, fontsize) -> tuple[float, float]:
+    """Width and height (points) of ``text`` in bold at ``fontsize``, with the
+    white backing patch of the letters."""
+    from matplotlib.font_manager import FontProperties
+    from matplotlib.textpath import text_to_path
+
+    w, _h, _d = text_to_path.get_text_width_height_descent(
+        text, FontProperties(size=fontsize, weight="bold"), ismath=False)
+    pad = 2 * LABEL_PAD * fontsize
+    return w + pad + 1.0, 1.25 * fontsize + pad
+
+
+_DIRECTIONS = ((1, 1), (-1, 1), (1, -1), (-1, -1), (0, 1), (1, 0), (-1, 0), (0, -1))
+_RADII = (4.0, 9.0, 16.0, 26.0, 40.0)  # points from the anchor; a leader line from 16
+
+
+def _place_labels(ax, anchors, fontsize, squares=None) -> dict:
+    """Annotate each label next to one of its anchors, where it overlaps no other label.
+
+    Greedy, in the order of ``anchors`` (``{label: [(x, y), ...]}`` in data
+    coordinates, the drawn squares of the state on the branch the label names):
+    every anchor, 8 directions and 5 distances are tried; a text box that
+    leaves the axes or meets an already placed letter is excluded, the others
+    are scored by the markers and curve points they cover and by their
+    distance; an anchor within 8 points of a square of another label
+    (``squares``, ``{label: [(x, y), ...]}``) is avoided, so that the letter
+    cannot be read as naming the other state. Letters further than 12 points from their square get a thin
+    leader line.
+    """
+    fig = ax.figure
+    px = fig.dpi / 72.0
+    x0, y0, x1, y1 = ax.bbox.extents
+    trans = ax.transData
+
+    def to_px(xy):
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        ok = np.all(np.isfinite(xy), axis=1)
+        return trans.transform(xy[ok]) if ok.any() else np.empty((0, 2))
+
+    curve_pts = [to_px(np.column_stack([ln.get_xdata(), ln.get_ydata()]))
+                 for ln in ax.lines if str(ln.get_gid()).startswith("branch")]
+    mark_pts = [to_px(c.get_offsets()) for c in ax.collections if len(c.get_offsets())]
+    cell = 2.0  # pixels: counts of curve points and markers in boxes by summed-area tables
+    nx, ny = max(int((x1 - x0) / cell) + 1, 1), max(int((y1 - y0) / cell) + 1, 1)
+
+    def table(pts):
+        pts = np.vstack(pts) if pts else np.empty((0, 2))
+        H = np.zeros((nx + 1, ny + 1))
+        if len(pts):
+            i = np.clip(((pts[:, 0] - x0) / cell).astype(int), 0, nx - 1)
+            j = np.clip(((pts[:, 1] - y0) / cell).astype(int), 0, ny - 1)
+            np.add.at(H, (i + 1, j + 1), 1.0)
+        return H.cumsum(0).cumsum(1)
+
+    S_curve, S_mark = table(curve_pts), table(mark_pts)
+
+    def count(S, boxes):
+        i0 = np.clip(((boxes[:, 0] - x0) / cell).astype(int), 0, nx)
+        i1 = np.clip(((boxes[:, 2] - x0) / cell).astype(int), 0, nx)
+        j0 = np.clip(((boxes[:, 1] - y0) / cell).astype(int), 0, ny)
+        j1 = np.clip(((boxes[:, 3] - y0) / cell).astype(int), 0, ny)
+        return S[i1, j1] - S[i0, j1] - S[i1, j0] + S[i0, j0]
+
+    dirs = np.array(_DIRECTIONS, float)
+    radii = np.array(_RADII)
+    placed = np.empty((0, 4))  # boxes (l, b, r, t) in pixels
+    out = {}
+    margin = 2.0 * px
+    for lab, cands in anchors.items():
+        w, h = (v * px for v in _text_box_pt(lab, fontsize))
+        A = to_px(cands)
+        if not len(A):
+            continue
+        k_a, k_r, k_d = np.meshgrid(np.arange(len(A)), np.arange(len(radii)),
+                                    np.arange(len(dirs)), indexing="ij")
+        k_a, k_r, k_d = k_a.ravel(), k_r.ravel(), k_d.ravel()
+        dx, dy = dirs[k_d, 0], dirs[k_d, 1]
+        ox, oy = dx * radii[k_r] * px, dy * radii[k_r] * px
+        left = A[k_a, 0] + ox - np.where(dx < 0, w, np.where(dx == 0, w / 2, 0.0))
+        bottom = A[k_a, 1] + oy - np.where(dy < 0, h, np.where(dy == 0, h / 2, 0.0))
+        boxes = np.column_stack([left, bottom, left + w, bottom + h])
+        cost = 4.0 * k_r ** 2 + np.where((dx == 1) & (dy == 1), 0.0, 0.5)
+        if squares:
+            other = [to_px(v) for k, v in squares.items() if k != lab and len(v)]
+            if other:
+                other = np.vstack(other)
+                crowd = (np.linalg.norm(A[:, None, :] - other[None, :, :], axis=2)
+                         < 8.0 * px).sum(axis=1)
+                cost += 60.0 * crowd[k_a]
+        cost += 1e6 * ((boxes[:, 0] < x0) | (boxes[:, 2] > x1) | (boxes[:, 1] < y0)
+                       | (boxes[:, 3] > y1))
+        if len(placed):
+            hit = ((boxes[:, None, 0] < placed[None, :, 2] + margin)
+                   & (placed[None, :, 0] < boxes[:, None, 2] + margin)
+                   & (boxes[:, None, 1] < placed[None, :, 3] + margin)
+                   & (placed[None, :, 1] < boxes[:, None, 3] + margin))
+            cost += 1e9 * hit.any(axis=1)
+        grown = boxes + np.array([-3.0, -3.0, 3.0, 3.0]) * px
+        cost += 40.0 * count(S_mark, grown) + count(S_curve, boxes)
+        k = int(np.argmin(cost))
+        best = (cost[k], tuple(np.asarray(cands, float)[k_a[k]]),
+                (float(dx[k] * radii[k_r[k]]), float(dy[k] * radii[k_r[k]])),
+                dx[k], dy[k], boxes[k], float(radii[k_r[k]]))
+        if best is None:
+            continue
+        _, axy, off, dx, dy, box, r = best
+        placed = np.vstack([placed, box])
+        ha = "left" if dx > 0 else "right" if dx < 0 else "center"
+        va = "bottom" if dy > 0 else "top" if dy < 0 else "center"
+        arrow = dict(arrowstyle="-", lw=0.6, color="0.25", shrinkA=0, shrinkB=2) if r > 12 else None
+        t = ax.annotate(lab, axy, xytext=off, textcoords="offset points", ha=ha, va=va,
+                        fontsize=fontsize, fontweight="bold", zorder=9, arrowprops=arrow,
+                        bbox=dict(boxstyle=f"square,pad={LABEL_PAD}", fc="white", ec="none",
+                                  alpha=0.75))
+        t.set_gid(f"label:{lab}")
+        out[lab] = t
+    return out
 
 
 # --------------------------------------------------------------------------------------
@@ -589,8 +815,7 @@ def plot_diagram(diagram, ax=None, shifts=None, labels=None, pairs=None, *, comp
         return (b, a) if flip else (a, b)
 
     if ax is None:
-        from matplotlib.figure import Figure
-        ax = Figure(figsize=(9.0, 6.4), layout="constrained").add_subplot()
+        ax = diagram_axes(lam_axis=lam_axis)
 
     # --- samples and windows -----------------------------------------------------
     data = [(b, *b.sample(int(samples))) for b in diagram.branches]
@@ -649,16 +874,20 @@ def plot_diagram(diagram, ax=None, shifts=None, labels=None, pairs=None, *, comp
     info = DiagramPlot(components=comps, shifts=shift, windows=windows, groups=groups)
 
     # --- lines ---------------------------------------------------------------------------
+    all_singular = bool(diagram.branches) and all(b.kind != "regular" for b in diagram.branches)
+    mixed = any(b.kind != "regular" for b in diagram.branches) and not all_singular
     legend_done = set()
+    cuts = info.cuts
     for b, s, U in data:
         xw = wrapped(U[:, -1], n)
         x = (U[:, -1] if xw is None else xw[0], U[:, -1])
+        dashed = mixed and b.kind != "regular"
         for j in comps:
             yw = wrapped(U[:, j], j)
             y = ((U[:, j] if yw is None else yw[0]) + shift[j], U[:, j] + shift[j])
             if yw is not None:
                 yw = (yw[0] + shift[j], yw[1], yw[2] + shift[j], yw[3])
-            X, Y = _polyline(x, xw, y, yw)
+            X, Y = _polyline(x, xw, y, yw, cuts)
             if color_by == "kind":
                 key = ("kind", kind_of.get(j))
                 lab = (_group_kind_label([state_names[i] for i in kind_members[kind_of[j]]])
@@ -669,22 +898,32 @@ def plot_diagram(diagram, ax=None, shifts=None, labels=None, pairs=None, *, comp
                 key, lab = ("branch", b.id), f"branch {b.id}"
             else:
                 key, lab = ("comp", j), state_names[j] + _format_shift(shift[j])
-            line, = ax.plot(*XY(X, Y), color=colour(j, b), lw=lw if b.kind == "regular" else lw * 1.3,
-                            ls="-" if b.kind == "regular" else "--",
-                            label=lab if key not in legend_done else "_nolegend_")
-            legend_done.add(key)
+            # the legend shows the colours with solid lines; the dash is explained once
+            line, = ax.plot(*XY(X, Y), color=colour(j, b), lw=lw,
+                            ls=SINGULAR_DASH if dashed else "-",
+                            label=lab if key not in legend_done and not dashed else "_nolegend_")
+            if not dashed:
+                legend_done.add(key)
             line.set_gid(f"branch{b.id}:{state_names[j]}")
             info.lines[(b.id, j)] = line
-    if any(b.kind != "regular" for b in diagram.branches):
-        ax.plot([], [], color="0.3", ls="--", lw=lw * 1.3, label="singular branch")
+    for key in sorted({("kind", kind_of.get(j)) if color_by == "kind" and j in kind_of else None
+                       for j in comps} - legend_done - {None}, key=str):
+        # every curve of this colour is dashed: a solid legend entry for the colour
+        members = kind_members[key[1]]
+        ax.plot([], [], color=KIND_COLORS[key[1] % len(KIND_COLORS)], lw=lw,
+                label=_group_kind_label([state_names[i] for i in members]))
+    if mixed:
+        ax.plot([], [], color="0.3", ls=SINGULAR_DASH, lw=lw,
+                label="dashed: curve of singular points")
 
     # --- markers -------------------------------------------------------------------------
-    def positions(U):
+    def positions(U, with_comp=False):
         xs = _representatives(U[-1], windows[n], tol * periods[n])
         pts = []
         for j in comps:
             ys = _representatives(U[j], windows[j], tol * periods[j] if periods[j] > 0 else 0)
-            pts.extend((xv, yv + shift[j]) for xv in xs for yv in ys)
+            pts.extend(((xv, yv + shift[j], j) if with_comp else (xv, yv + shift[j]))
+                       for xv in xs for yv in ys)
         return pts
 
     def unique(pts):
@@ -709,29 +948,27 @@ def plot_diagram(diagram, ax=None, shifts=None, labels=None, pairs=None, *, comp
         coll.set_gid(key)
         info.markers[key] = coll
 
+    label_anchors, label_squares = {}, {}
     if labels:
         all_xy = []
-        anchors = {}
         for lab, where in labels.items():
             U = resolve_label(diagram, where)
             info.labels[str(lab)] = U
-            xy = unique(positions(U))
-            all_xy.append(xy)
-            top = xy[np.argmax(xy[:, 1])]
-            anchors[str(lab)] = top
+            bids = _label_branches(diagram, where, U, labels)
+            info.label_branches[str(lab)] = bids
+            cand = []
+            for xv, yv, j in positions(U, with_comp=True):
+                on = any(_near_line(info.lines.get((bid, j)), XY(xv, yv), ax) for bid in bids)
+                cand.append((XY(xv, yv), on))
+            if any(on for _, on in cand):
+                cand = [c for c in cand if c[1]]
+            label_anchors[str(lab)] = [c[0] for c in cand]
+            all_xy.append(unique(positions(U)))
+            label_squares[str(lab)] = [XY(xv, yv) for xv, yv in all_xy[-1]]
         xy = np.vstack(all_xy)
         coll = ax.scatter(*XY(xy[:, 0], xy[:, 1]), label="labelled states", **LABEL_STYLE)
         coll.set_gid("label")
         info.markers["label"] = coll
-        used = {}
-        for lab, top in anchors.items():
-            key = (round(float(top[0]), 6), round(float(top[1]), 6))
-            k = used.get(key, 0)
-            used[key] = k + 1
-            info.texts[lab] = ax.annotate(lab, XY(*top), xytext=(5 + 11 * k, 5) if not flip
-                                          else (5, 5 + 11 * k),
-                                          textcoords="offset points", fontsize=11,
-                                          fontweight="bold", zorder=9)
 
     # --- axes --------------------------------------------------------------------------
     from matplotlib.ticker import MultipleLocator
@@ -747,6 +984,9 @@ def plot_diagram(diagram, ax=None, shifts=None, labels=None, pairs=None, *, comp
     elif shifted:
         ylabel += " (shifted)"
     (ax.set_xlabel if flip else ax.set_ylabel)(ylabel)
+    ax.autoscale_view()
+    if windows[n] is not None:  # a periodic parameter: exactly one period
+        (ax.set_ylim if flip else ax.set_xlim)(*windows[n])
     if angles and np.allclose(periods[comps], 2 * math.pi):
         lo, hi = ax.get_xlim() if flip else ax.get_ylim()
         step = math.pi if hi - lo > 3 * math.pi else math.pi / 2
@@ -756,35 +996,154 @@ def plot_diagram(diagram, ax=None, shifts=None, labels=None, pairs=None, *, comp
         lam_ax.set_major_locator(MultipleLocator(math.pi / 2))
         lam_ax.set_major_formatter(pi_formatter(2))
     ax.grid(True, lw=0.4, alpha=0.45)
-    # leg bands: separators at the window edges, "leg i" on the right
+    ax.set_xlim(ax.get_xlim())  # frozen: the labels are placed for these limits
+    ax.set_ylim(ax.get_ylim())
+
+    # --- curves cut at a period end ------------------------------------------------------
+    if cuts:
+        period_txt = {}
+        for axis_name, j_list in (("x", [n]), ("y", comps)):
+            per = {float(periods[j]) for j in j_list if windows[j] is not None}
+            period_txt[axis_name] = per
+        marks = {}
+        for cx, cy, axis_name, side in cuts:
+            px, py = XY(cx, cy)
+            screen_axis = axis_name if not flip else ("y" if axis_name == "x" else "x")
+            m = (">" if side > 0 else "<") if screen_axis == "x" else ("^" if side > 0 else "v")
+            marks.setdefault(m, []).append((px, py))
+        pers = sorted(period_txt["x"] | period_txt["y"])
+        per_text = ", ".join(pi_formatter(2)(p, None) for p in pers)
+        first = True
+        for m, pts in sorted(marks.items()):
+            xy = unique(pts)
+            coll = ax.scatter(xy[:, 0], xy[:, 1], marker=m, s=22, facecolors="0.15",
+                              edgecolors="none", zorder=7, clip_on=False,
+                              label=(f"curve cut at a period end ({per_text}): it continues "
+                                     f"at the opposite edge") if first else "_nolegend_")
+            coll.set_gid(f"cut{m}")
+            info.markers[f"cut{m}"] = coll
+            first = False
+
+    # --- leg bands: separators at the window edges, "leg i" beside them ------------------
     if groups and shifted:
         win = {windows[state_names.index(nm)] for g in groups for nm in g}
         if len(win) == 1 and None not in win:
             (wlo, whi), = win
             ks = sorted({float(shift[state_names.index(g[0])]) for g in groups})
-            for v in ks[1:]:
-                (ax.axvline if flip else ax.axhline)(v + wlo, color="0.55", lw=0.8,
-                                                     ls=(0, (6, 3)), zorder=0.5)
+            for k, v in enumerate(ks[1:]):
+                sep = (ax.axvline if flip else ax.axhline)(
+                    v + wlo, color="0.45", lw=0.8, ls=SEPARATOR_DASH, zorder=0.5,
+                    label="_nolegend_" if k else
+                    f"boundary between leg bands (joint angle {pi_formatter(2)(whi, None)} "
+                    f"of the band below)")
+                sep.set_gid("separator")
         for k, g in enumerate(groups):
             v = float(shift[state_names.index(g[0])])
             if flip:
                 ax.annotate(f"leg {k + 1}", (v, 1.0), xycoords=("data", "axes fraction"),
                             xytext=(0, 3), textcoords="offset points", va="bottom",
-                            ha="center", fontsize=9, color="0.3", annotation_clip=False)
+                            ha="center", fontsize=8, color="0.3", annotation_clip=False)
             else:
                 ax.annotate(f"leg {k + 1}", (1.0, v), xycoords=("axes fraction", "data"),
                             xytext=(4, 0), textcoords="offset points", va="center",
-                            ha="left", fontsize=9, color="0.3", annotation_clip=False)
+                            ha="left", fontsize=8, color="0.3", annotation_clip=False)
     if title is None:
         nb, nbif, nf = len(diagram.branches), len(diagram.bifurcation_points), len(diagram.folds)
-        title = (f"{diagram.meta.get('problem', 'bifurcation diagram')}\n{nb} branches, "
-                 f"{nbif} bifurcation point{'s' * (nbif != 1)}, {nf} fold{'s' * (nf != 1)}")
+        title = (f"{diagram.meta.get('problem', 'bifurcation diagram')}\n"
+                 f"{_count_line(diagram)}")
     if title:
-        ax.set_title(title, fontsize=10, pad=16 if flip and groups and shifted else 6)
+        ax.set_title(title, fontsize=9, pad=16 if flip and groups and shifted else 6)
+
+    # --- the letters, placed where they overlap nothing ----------------------------------
+    if label_anchors:
+        info.texts.update(_place_labels(ax, label_anchors, fontsize=LABEL_FONTSIZE,
+                                        squares=label_squares))
     if legend:
-        ax.legend(loc="upper left", bbox_to_anchor=(1.06, 1.0), fontsize=9, frameon=False)
+        from matplotlib.transforms import offset_copy
+        below = offset_copy(ax.transAxes, fig=ax.figure, y=-LEGEND_GAP_PT, units="points")
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, 0.0), bbox_transform=below,
+                  fontsize=7.5, frameon=False, ncols=2, handlelength=2.6, columnspacing=1.5,
+                  borderaxespad=0.0)
     ax.flexkin = info
     return ax
+
+
+def diagram_axes(*, width=PAGE_WIDTH, height=5.9, lam_axis="x"):
+    """Axes for :func:`plot_diagram` on a new figure laid out for a paper page.
+
+    The margins are fixed (no constrained layout, which costs a third of the
+    drawing time): room on the left for the tick labels and the y label, on the
+    right (``lam_axis="x"``) or at the top (``"y"``) for the "leg i" names, at
+    the top for a two-line title and below for the x label and a legend of up
+    to 4 rows.
+
+    Parameters
+    ----------
+    width, height : float
+        Figure size in inches (default: the 7 in text width of a page).
+    lam_axis : "x" or "y"
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+    """
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height))
+    left, right = 0.72, (0.2 if lam_axis == "y" else 0.5)
+    top, bottom = (0.8 if lam_axis == "y" else 0.55), 1.2
+    fig.subplots_adjust(left=left / width, right=1 - right / width, top=1 - top / height,
+                        bottom=bottom / height)
+    return fig.add_subplot()
+
+
+_PATH_ANGLES = frozenset({"phi", "theta", "psi", "alpha", "beta", "gamma"})
+
+
+def _angle_params(mechanism) -> frozenset:
+    """Names of the mechanism's parameters that are angles (from the CLI registry)."""
+    try:
+        from .registry import MODELS
+    except ImportError:  # pragma: no cover - the registry is part of the package
+        return frozenset()
+    for spec in MODELS.values():
+        if spec.cls is type(mechanism):
+            return frozenset(spec.angle_params)
+    return frozenset()
+
+
+def _format_value(value, degrees: bool, digits: int = 6) -> str:
+    """``90°`` for an angle (radians in), ``10`` otherwise (``digits`` significant digits)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        return repr(value)
+    if degrees:
+        d = math.degrees(float(value))
+        return f"{0.0 if abs(d) < 5e-9 else d:.{digits}g}°"
+    return f"{float(value):.{digits}g}"
+
+
+def describe(mechanism, path=None) -> str:
+    """``"ThreeUS(R=10, alpha=90°) — path circle(rho=10, z=10)"``: angles in degrees.
+
+    Angle parameters are those the CLI registry declares for the mechanism
+    (:attr:`studies.registry.ModelSpec.angle_params`) and, for the path, ``phi``
+    (and the other usual angle names).
+    """
+    angles = _angle_params(mechanism)
+    if hasattr(mechanism, "params"):
+        params = ", ".join(f"{k}={_format_value(v, k in angles)}"
+                           for k, v in dict(mechanism.params).items())
+        head = f"{type(mechanism).__name__}({params})"
+    else:
+        head = type(mechanism).__name__
+    if path is not None:
+        pp = getattr(path, "params", None)
+        if isinstance(pp, dict) and hasattr(path, "name"):
+            text = ", ".join(f"{k}={_format_value(v, k in _PATH_ANGLES)}" for k, v in pp.items())
+            head += f" — path {path.name}({text})"
+        else:
+            head += f" — path {getattr(path, 'label', path)}"
+    return head
 
 
 # --------------------------------------------------------------------------------------
@@ -797,11 +1156,12 @@ def _set_equal_3d(ax, lo, hi):
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
-    ax.set_box_aspect(tuple(float(v) for v in (hi - lo)), zoom=1.08)
+    ax.set_box_aspect(tuple(float(v) for v in (hi - lo)), zoom=1.25)
 
 
 def plot_poses(mechanism, states, labels=None, *, fig=None, reference=True, lam_name=None,
-               ncols=None, elev=20.0, azim=-62.0, title=None, panel_size=3.6):
+               ncols=None, elev=20.0, azim=-62.0, title=None, width=PAGE_WIDTH,
+               lam_degrees=False):
     """3-D drawings of a mechanism at given states (the paper's Figs. 3c, 4b).
 
     One subplot per state: the base (joint centres ``A_i`` and the base
@@ -825,11 +1185,17 @@ def plot_poses(mechanism, states, labels=None, *, fig=None, reference=True, lam_
     lam_name : str, optional
         Name of ``lam`` in the titles (default ``"lam"``).
     ncols : int, optional
-        Subplots per row (default ``min(len(states), 5)``).
+        Subplots per row (default ``min(len(states), 3)``: 5 states in two rows).
     elev, azim : float
         View angles (degrees).
     title : str, optional
         Figure title.
+    width : float
+        Figure width in inches (default: the 7 in text width of a page); the
+        height follows from the rows. The layout is fixed (no constrained
+        layout): panels side by side, titles above them.
+    lam_degrees : bool
+        ``lam`` is an angle: shown in degrees in the titles.
 
     Returns
     -------
@@ -860,12 +1226,17 @@ def plot_poses(mechanism, states, labels=None, *, fig=None, reference=True, lam_
         raise InputError(f"`labels` must have one label per state ({len(states)}), "
                          f"got {len(labels)}")
     lam_name = lam_name or "lam"
-    ncols = int(ncols or min(len(states), 5))
+    ncols = int(ncols or min(len(states), 3))
     nrows = math.ceil(len(states) / ncols)
     if fig is None:
         from matplotlib.figure import Figure
-        fig = Figure(figsize=(panel_size * ncols, panel_size * nrows + (0.4 if title else 0.0)),
-                     layout="constrained")
+        panel_w = width / ncols
+        panel_h = 0.9 * panel_w
+        head = 0.6 if title else 0.0
+        height = nrows * panel_h + head
+        fig = Figure(figsize=(width, height))
+        fig.subplots_adjust(left=0.01, right=0.99, bottom=0.01,
+                            top=1.0 - (head + 0.05) / height, wspace=0.04, hspace=0.1)
 
     poses = [mechanism.pose(s[:n]) for s in states]
     ref = mechanism.pose(np.zeros(n)) if reference else None
@@ -876,8 +1247,12 @@ def plot_poses(mechanism, states, labels=None, *, fig=None, reference=True, lam_
     lo, hi = allpts.min(axis=0), allpts.max(axis=0)
     A0 = poses[0].A
     R0 = float(np.max(np.linalg.norm(A0[:, :2], axis=1)))
+    # the triad x, y, z: beside the base, inside the (equal) limits of every panel
+    origin = np.array([lo[0] - 0.25 * R0, lo[1] + 0.25 * R0, 0.0])
+    size = 0.3 * R0
+    lo = np.minimum(lo, origin)
+    hi = np.maximum(hi, origin + 1.4 * size)
 
-    from matplotlib.ticker import MaxNLocator
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     t = np.linspace(0, 2 * math.pi, 121)
@@ -903,18 +1278,22 @@ def plot_poses(mechanism, states, labels=None, *, fig=None, reference=True, lam_
         ax.scatter(*pose.A.T, color="black", s=10, depthshade=False)
         ax.scatter(*pose.B.T, facecolors="white", edgecolors="black", s=14, depthshade=False)
         ax.scatter(*pose.G, color="black", marker="x", s=16, depthshade=False)
-        head = lab if s.shape[0] == n else f"{lab}:  {lam_name} = {_fmt(s[-1])}"
+        head = lab if s.shape[0] == n else (
+            f"{lab}:  {lam_name} = {_format_value(s[-1], True, 4)}" if lam_degrees
+            else f"{lab}:  {lam_name} = {_fmt(s[-1])}")
         ax.set_title(head, fontsize=10, fontweight="bold")
         _set_equal_3d(ax, lo, hi)
         ax.view_init(elev=elev, azim=azim)
-        ax.tick_params(labelsize=6, pad=0)
-        for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
-            axis.set_major_locator(MaxNLocator(3))
-        ax.set_xlabel("x", fontsize=7, labelpad=-8)
-        ax.set_ylabel("y", fontsize=7, labelpad=-8)
-        ax.set_zlabel("z", fontsize=7, labelpad=-8)
+        # no 3-D axes box (its ticks collide with the axis names in small panels and
+        # cost half the drawing time): a triad x, y, z at the base shows the frame
+        ax.set_axis_off()
+        for axis_name, e in zip("xyz", np.eye(3)):
+            tip = origin + size * e
+            ax.plot(*np.column_stack([origin, tip]), color="0.25", lw=0.9, gid="triad")
+            ax.text(*(origin + 1.35 * size * e), axis_name, fontsize=7, color="0.25",
+                    ha="center", va="center", gid=f"triad:{axis_name}")
     if title:
-        fig.suptitle(title, fontsize=10)
+        fig.suptitle(title, fontsize=9, y=1.0 - 0.04 / fig.get_figheight(), va="top")
     return fig
 
 
@@ -952,7 +1331,8 @@ def diagram_figure(diagram, mechanism, path, out_dir, labels="auto", *, dpi=130,
     Returns
     -------
     dict
-        ``{"diagram": path, "poses": path, "labels": {label: U}}``.
+        ``{"diagram": path, "poses": path, "labels": {label: U}, "figure": Figure,
+        "poses_figure": Figure}`` (the two figures, 7 in wide, as saved).
     """
     from matplotlib.figure import Figure
 
@@ -961,18 +1341,13 @@ def diagram_figure(diagram, mechanism, path, out_dir, labels="auto", *, dpi=130,
     if labels == "auto":
         labels = auto_labels(diagram)
     labels = dict(labels or {})
-    head = mechanism.label() if hasattr(mechanism, "label") else type(mechanism).__name__
-    if path is not None:
-        head += f" — path {getattr(path, 'label', path)}"
-    nb, nbif, nf = len(diagram.branches), len(diagram.bifurcation_points), len(diagram.folds)
-    title = (f"{head}\n{nb} branches, {nbif} bifurcation point{'s' * (nbif != 1)}, "
-             f"{nf} fold{'s' * (nf != 1)}")
-    fig = Figure(figsize=(10.0, 6.8), layout="constrained")
-    ax = fig.add_subplot()
+    head = describe(mechanism, path)
+    title = f"{head}\n{_count_line(diagram)}"
+    ax = diagram_axes(lam_axis=lam_axis)
     plot_diagram(diagram, ax=ax, labels=labels, title=title, samples=samples, shifts=shifts,
                  lam_axis=lam_axis)
     diagram_png = out / "diagram.png"
-    fig.savefig(diagram_png, dpi=dpi)
+    ax.figure.savefig(diagram_png, dpi=dpi)
 
     resolved = dict(ax.flexkin.labels)
     if resolved:
@@ -981,9 +1356,12 @@ def diagram_figure(diagram, mechanism, path, out_dir, labels="auto", *, dpi=130,
         start = diagram.points_of_kind("start")
         states = [start[0].U] if start else [np.zeros(len(diagram.names))]
         names = ["start"]
+    lam_period = float(np.asarray(diagram.periods, float)[-1]) if len(diagram.periods) else 0.0
     pfig = plot_poses(mechanism, states, names, lam_name=diagram.names[-1],
-                      title=f"{head}: poses at the labelled states (planar configuration "
+                      lam_degrees=abs(lam_period - 2 * math.pi) < 1e-12,
+                      title=f"{head}\nposes at the labelled states (planar configuration "
                             f"u = 0 in green)")
     poses_png = out / "poses.png"
     pfig.savefig(poses_png, dpi=dpi)
-    return {"diagram": diagram_png, "poses": poses_png, "labels": resolved}
+    return {"diagram": diagram_png, "poses": poses_png, "labels": resolved,
+            "figure": ax.figure, "poses_figure": pfig}

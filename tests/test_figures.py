@@ -188,9 +188,9 @@ def test_labels_by_point_branch_and_state(diagram):
             y = (V[j] + np.pi) % TWO_PI - np.pi + SHIFTS[j]
             assert (round(V[-1], 7), round(y, 7)) in squares or \
                 (round(V[-1], 7), round(y + TWO_PI, 7)) in squares
-        # the letter sits on the highest of its squares
-        top = max(((V[j] + np.pi) % TWO_PI - np.pi + SHIFTS[j]) for j in range(6))
-        assert info.texts[lab].xy[1] >= top - 1e-9
+        # the letter is anchored on one of its squares
+        anchor = tuple(round(float(v), 7) for v in info.texts[lab].xy)
+        assert anchor in squares
 
 
 def test_label_errors(diagram):
@@ -252,18 +252,28 @@ def test_wrapping_breaks_lines_instead_of_drawing_vertical_ones():
 
 def test_singular_branches_are_drawn_through_their_columns():
     """A branch of kind "singular" (traced on an augmented system) is drawn from
-    ``DiagramBranch.states`` (its columns), dashed, and listed in the legend."""
+    ``DiagramBranch.states`` (its columns); dashed beside regular branches, with a
+    legend entry for the dash; solid when every branch is singular (the title says so)."""
     aug = Problem(lambda u, lam: [u[0] - np.sin(lam), u[1] - u[0] ** 2], 2)
     br = continue_branch(aug, [0.0, 0.0], 0.0, lam_range=(0.0, 3.0))
+    base = Problem(lambda u, lam: [u[0] - lam], 1, state_names=["x"])
+    reg = continue_branch(base, [0.0], 0.0, lam_range=(0.0, 3.0))
     dg = Diagram(("x", "lam"), None, periods=[0.0, 0.0])
     b = dg.add_branch(br, kind="singular", columns=[0, 2])
     ax = plot_diagram(dg, samples=64)
-    (line,) = ax.lines[:1]
+    line = ax.flexkin.lines[(b.id, 0)]
     _, U = b.sample(64)
     np.testing.assert_array_equal(line.get_xdata(), U[:, 1])
     np.testing.assert_array_equal(line.get_ydata(), U[:, 0])
-    assert line.get_linestyle() == "--"
-    assert "singular branch" in [t.get_text() for t in ax.get_legend().get_texts()]
+    assert line.get_linestyle() == "-"
+    assert "1 branch (all curves of singular points)" in ax.get_title()
+    dg.add_branch(reg)
+    ax = plot_diagram(dg, samples=64)
+    assert ax.flexkin.lines[(0, 0)].get_linestyle() == "--"
+    assert ax.flexkin.lines[(1, 0)].get_linestyle() == "-"
+    texts = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "dashed: curve of singular points" in texts
+    assert "(1 curve of singular points, dashed)" in ax.get_title()
 
 
 def test_bad_arguments(diagram):

@@ -81,3 +81,24 @@ def test_renders_without_pyplot(branch):
 def test_bad_arguments(branch, kwargs, fragment):
     with pytest.raises(ValueError, match=fragment):
         plot_branch(branch, **kwargs)
+
+
+def test_both_axes_are_labelled(branch):
+    ax = plot_branch(branch, samples=30)
+    assert ax.get_xlabel() == "mu" and ax.get_ylabel() == "a, b"
+    ax = plot_branch(branch, components=["b"], shift={"b": 1.0}, samples=30)
+    assert ax.get_ylabel() == "b (shifted)"
+    # labels set by the caller are kept
+    ax0 = Figure().add_subplot()
+    ax0.set_ylabel("mine")
+    assert plot_branch(branch, ax=ax0, samples=30).get_ylabel() == "mine"
+
+
+def test_angles_are_labelled_in_radians():
+    p = Problem(lambda u, phi: [u[0] - np.sin(phi)], 1, lam_name="phi", state_names=("t",),
+                periods=[2 * np.pi, 2 * np.pi])
+    b = continue_branch(p, [0.0], 0.0, lam_range=(0.0, 1.0))
+    ax = plot_branch(b, samples=20)
+    assert ax.get_xlabel() == "phi (rad)" and ax.get_ylabel() == "t (rad)"
+    fig = ax.figure
+    assert fig.get_figwidth() <= 7.5
