@@ -279,14 +279,19 @@ def _auto_window(samples, period, tol, centre_pref: bool) -> float:
         dist = abs((ref + period / 2) % period - period / 2)
         cands.append((dist, lo))
     cands.sort()
-    best, best_lo = None, cands[0][1]
-    for _, lo in cands:
-        breaks = sum(_n_breaks(v, lo, period, tol) for v in samples)
-        if best is None or breaks < best:
-            best, best_lo = breaks, lo
-            if breaks == 0:
-                break
-    return best_lo
+    los = np.array([lo for _, lo in cands])
+    breaks = np.zeros(los.size, dtype=np.int64)
+    for v in samples:  # _n_breaks for every candidate at once
+        v = np.asarray(v, dtype=float)
+        vmin, vmax = float(np.min(v)), float(np.max(v))
+        k = np.ceil((los - tol - vmin) / period)
+        fits = vmax + k * period <= los + period + tol
+        if fits.all():
+            continue
+        rows = np.flatnonzero(~fits)
+        sheet = np.floor((v[None, :] - los[rows, None]) / period)
+        breaks[rows] += np.count_nonzero(np.diff(sheet, axis=1), axis=1)
+    return float(los[int(np.argmin(breaks))])  # the first minimum: the preferred tie
 
 
 def _representatives(value, window, tol) -> list[float]:
@@ -874,6 +879,8 @@ def plot_diagram(diagram, ax=None, shifts=None, labels=None, pairs=None, *, comp
     info = DiagramPlot(components=comps, shifts=shift, windows=windows, groups=groups)
 
     # --- lines ---------------------------------------------------------------------------
+    from matplotlib.lines import Line2D
+
     all_singular = bool(diagram.branches) and all(b.kind != "regular" for b in diagram.branches)
     mixed = any(b.kind != "regular" for b in diagram.branches) and not all_singular
     legend_done = set()
@@ -899,9 +906,11 @@ def plot_diagram(diagram, ax=None, shifts=None, labels=None, pairs=None, *, comp
             else:
                 key, lab = ("comp", j), state_names[j] + _format_shift(shift[j])
             # the legend shows the colours with solid lines; the dash is explained once
-            line, = ax.plot(*XY(X, Y), color=colour(j, b), lw=lw,
-                            ls=SINGULAR_DASH if dashed else "-",
-                            label=lab if key not in legend_done and not dashed else "_nolegend_")
+            # Line2D + add_line: what ax.plot does, without its argument parsing
+            line = Line2D(*XY(X, Y), color=colour(j, b), lw=lw,
+                          ls=SINGULAR_DASH if dashed else "-",
+                          label=lab if key not in legend_done and not dashed else "_nolegend_")
+            ax.add_line(line)
             if not dashed:
                 legend_done.add(key)
             line.set_gid(f"branch{b.id}:{state_names[j]}")
@@ -1156,7 +1165,7 @@ def _set_equal_3d(ax, lo, hi):
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
-    ax.set_box_aspect(tuple(float(v) for v in (hi - lo)), zoom=1.25)
+    ax.set_box_aspect(tuple(float(v) for v in (hi - lo)), zoom=1.1)
 
 
 def plot_poses(mechanism, states, labels=None, *, fig=None, reference=True, lam_name=None,
@@ -1247,11 +1256,6 @@ def plot_poses(mechanism, states, labels=None, *, fig=None, reference=True, lam_
     lo, hi = allpts.min(axis=0), allpts.max(axis=0)
     A0 = poses[0].A
     R0 = float(np.max(np.linalg.norm(A0[:, :2], axis=1)))
-    # the triad x, y, z: beside the base, inside the (equal) limits of every panel
-    origin = np.array([lo[0] - 0.25 * R0, lo[1] + 0.25 * R0, 0.0])
-    size = 0.3 * R0
-    lo = np.minimum(lo, origin)
-    hi = np.maximum(hi, origin + 1.4 * size)
 
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
@@ -1285,16 +1289,34 @@ def plot_poses(mechanism, states, labels=None, *, fig=None, reference=True, lam_
         _set_equal_3d(ax, lo, hi)
         ax.view_init(elev=elev, azim=azim)
         # no 3-D axes box (its ticks collide with the axis names in small panels and
-        # cost half the drawing time): a triad x, y, z at the base shows the frame
+        # cost half the drawing time): a triad x, y, z in the corner shows the frame
         ax.set_axis_off()
-        for axis_name, e in zip("xyz", np.eye(3)):
-            tip = origin + size * e
-            ax.plot(*np.column_stack([origin, tip]), color="0.25", lw=0.9, gid="triad")
-            ax.text(*(origin + 1.35 * size * e), axis_name, fontsize=7, color="0.25",
-                    ha="center", va="center", gid=f"triad:{axis_name}")
+        _triad(ax, 0.5 * (lo + hi), float(np.max(hi - lo)))
     if title:
         fig.suptitle(title, fontsize=9, y=1.0 - 0.04 / fig.get_figheight(), va="top")
     return fig
+
+
+def _triad(ax, centre, span):
+    """Arrows x, y, z in the lower left corner of a 3-D panel, drawn in 2-D along the
+    projected directions of the axes (so they never leave the panel)."""
+    from mpl_toolkits.mplot3d import proj3d
+
+    M = ax.get_proj()
+
+    def screen(p):
+        x2, y2, _ = proj3d.proj_transform(*p, M)
+        return ax.transData.transform((x2, y2))
+
+    p0 = screen(centre)
+    for name, e in zip("xyz", np.eye(3)):
+        d = screen(centre + 0.1 * span * e) - p0
+        d = d / max(float(np.hypot(*d)), 1e-12)
+        ax.annotate(name, xy=(0.07, 0.1), xycoords="axes fraction", xytext=tuple(20.0 * d),
+                    textcoords="offset points", ha="center", va="center", fontsize=7,
+                    color="0.25", gid=f"triad:{name}",
+                    arrowprops=dict(arrowstyle="<|-", lw=0.7, color="0.25", shrinkA=1,
+                                    shrinkB=0, mutation_scale=6))
 
 
 def _fmt(x: float) -> str:
