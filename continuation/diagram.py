@@ -163,8 +163,7 @@ class DiagramPoint:
                     for k, e in enumerate(explored)]
         branches = [chk.integer(b, f"{where}.branches[{k}]", 0)
                     for k, b in enumerate(chk.array_list(d["branches"], f"{where}.branches"))]
-        extra = {f.name: d[f.name] for f in dataclasses.fields(cls)
-                 if f.name not in req and f.name in d}
+        extra = _extra_fields(cls, d, req, chk, where)
         return cls(chk.integer(d["id"], f"{where}.id", 0), chk.string(d["kind"], f"{where}.kind"),
                    U, chk.integer(d["kernel_dim"], f"{where}.kernel_dim", 0), rays, explored,
                    branches, dict(chk.mapping(d["info"], f"{where}.info")), **extra)
@@ -212,6 +211,8 @@ def _encode(x):
     if isinstance(x, (list, tuple)):
         return [_encode(v) for v in x]
     if isinstance(x, np.ndarray):
+        if x.dtype.kind == "f" and np.all(np.isfinite(x)):
+            return x.tolist()  # the common case, without visiting every number
         return _encode(x.tolist())
     if isinstance(x, (bool, np.bool_)):
         return bool(x)
@@ -634,6 +635,20 @@ def _copy_data(x):
     return x
 
 
+def _extra_fields(cls, d, known, chk, where) -> dict:
+    """Values in ``d`` of the dataclass fields of ``cls`` not in ``known`` (fields a
+    later version added); a field without a default must be present."""
+    out = {}
+    for f in dataclasses.fields(cls):
+        if f.name in known:
+            continue
+        if f.name in d:
+            out[f.name] = d[f.name]
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            chk.fail(where, f"missing key {f.name!r}")
+    return out
+
+
 def _rank(e) -> int:
     """How much an explored state says: unexplored < failed < followed."""
     return 0 if e is None else 1 if e < 0 else 2
@@ -813,6 +828,6 @@ def _branch_from_dict(d, m, n_points, problem, chk, where) -> DiagramBranch:
     base = problem if kind == "regular" else None
     br = Branch(base, segs, Termination[term], counters, opts, message=message, names=names)
     br._loaded_points = pts
-    extra = {f.name: d[f.name] for f in dataclasses.fields(DiagramBranch)
-             if f.name not in ("id", "branch", "start", "end", "kind", "columns") and f.name in d}
+    extra = _extra_fields(DiagramBranch, d, ("id", "branch", "start", "end", "kind", "columns"),
+                          chk, where)
     return DiagramBranch(bid, br, ends["start"], ends["end"], kind, columns, **extra)

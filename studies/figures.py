@@ -1043,8 +1043,8 @@ def plot_diagram(diagram, ax=None, shifts=None, labels=None, pairs=None, *, comp
                 sep = (ax.axvline if flip else ax.axhline)(
                     v + wlo, color="0.45", lw=0.8, ls=SEPARATOR_DASH, zorder=0.5,
                     label="_nolegend_" if k else
-                    f"boundary between leg bands (joint angle {pi_formatter(2)(whi, None)} "
-                    f"of the band below)")
+                    f"boundary between leg bands (each band spans "
+                    f"{pi_formatter(2)(whi - wlo, None)} of joint angle)")
                 sep.set_gid("separator")
         for k, g in enumerate(groups):
             v = float(shift[state_names.index(g[0])])
