@@ -13,6 +13,8 @@ r"""Figures of bifurcation diagrams and mechanism poses (the seed paper's Figs. 
   one showcase branch (bifurcation points, folds) and regular points between
   them.
 * :func:`diagram_figure` -- both figures with the same labels, as PNG files.
+* :func:`diagram_axes` -- axes on a figure laid out for a paper page;
+  :func:`describe` -- the mechanism and path in a title, angles in degrees.
 
 Only the object-oriented matplotlib API is used (``matplotlib.figure.Figure``,
 no ``pyplot``), so nothing depends on the backend. Branches are evaluated only
@@ -52,8 +54,8 @@ from pathlib import Path as FsPath
 import numpy as np
 from ..errors import InputError, InputTypeError
 
-__all__ = ["DiagramPlot", "auto_labels", "diagram_figure", "leg_groups", "plot_diagram",
-           "plot_poses", "resolve_label"]
+__all__ = ["DiagramPlot", "auto_labels", "describe", "diagram_axes", "diagram_figure",
+           "leg_groups", "plot_diagram", "plot_poses", "resolve_label"]
 
 BIFURCATION_STYLE = {"marker": "o", "s": 64, "facecolors": "none", "edgecolors": "red",
                      "linewidths": 1.5, "zorder": 6}
