@@ -314,3 +314,9 @@ def test_merge_adds_the_rays_of_a_new_point_with_their_state(diagram, problem):
     m = empty.merge(diagram)
     assert _explored_by_ray(m, diagram) == {
         (p.id, j): e for p in diagram.points for j, e in enumerate(p.explored)}
+
+
+def test_lam_period(diagram):
+    assert diagram.lam_period is None
+    assert Diagram(("t", "phi"), periods=[2 * np.pi, 2 * np.pi]).lam_period == 2 * np.pi
+    assert Diagram(("t", "phi"), periods=[2 * np.pi, 0.0]).lam_period is None

@@ -331,3 +331,10 @@ def test_diagram_figure_writes_both_pngs_with_the_same_labels(diagram, mech, tmp
     assert list(out["labels"]) == ["A", "B", "C", "D", "E"]
     for lab, where in auto_labels(diagram).items():
         np.testing.assert_array_equal(out["labels"][lab], resolve_label(diagram, where))
+
+
+def test_a_new_figure_fits_a_page(pitchfork):
+    ax = plot_diagram(pitchfork)
+    fig = ax.figure
+    assert fig.get_figwidth() <= 7.5 and fig.get_layout_engine() is None
+    assert ax.get_xlabel() == "lam" and ax.get_ylabel() == "state"
