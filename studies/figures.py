@@ -745,7 +745,13 @@ def plot_diagram(diagram, ax=None, shifts=None, labels=None, pairs=None, *, comp
     labels : mapping, optional
         ``{label: where}`` with ``where`` a point id, a ``(branch id, s)`` pair
         or a state ``U`` (:func:`resolve_label`); drawn as black squares on every
-        curve with the label next to the highest one (the paper's A–E).
+        curve (the paper's A–E). Each letter is placed next to one of its
+        squares on a curve of the branch it names (the branch of a ``(branch id,
+        s)`` pair; for a point, the branch the other labels are on), where it
+        overlaps no other letter and as few markers and curves as possible (a
+        thin leader line when it had to move away). The placement uses the axes'
+        size when it is called: on a figure whose layout changes at drawing time
+        (constrained layout) the distances change with it.
     pairs : None, False or sequence of tuple of str
         Per-leg groups of joints, e.g. ``[("t11", "t21"), ("t12", "t22"),
         ("t13", "t23")]``; ``None`` detects them from the names
@@ -757,7 +763,8 @@ def plot_diagram(diagram, ax=None, shifts=None, labels=None, pairs=None, *, comp
         ``[lo, lo + period]``; each branch is shifted as a whole by a multiple of
         the period when it fits in the window, otherwise it is wrapped sample by
         sample and its line is broken at the window's edges (no vertical line
-        across the plot). ``"auto"`` picks, per component, the window that
+        across the plot), both ends of the cut marked by a small triangle
+        pointing out of the window (``ax.flexkin.cuts``). ``"auto"`` picks, per component, the window that
         breaks the fewest lines (ties: centred nearest 0 for the states,
         starting at 0 for a periodic ``lam``). A mapping ``{name: lo or "auto"
         or None}`` overrides per component (``None``: not wrapped). ``False``:
@@ -769,8 +776,13 @@ def plot_diagram(diagram, ax=None, shifts=None, labels=None, pairs=None, *, comp
     samples : int
         Samples per branch.
     title : str, optional
-        Default: the problem name and the numbers of branches and points.
+        Default: the problem name and the numbers of branches and points (and
+        which branches are curves of singular points).
     legend : bool
+        A legend below the axes (outside them): the colours, the dashed style of
+        singular branches when there are also regular ones, the leg-band
+        boundaries, every kind of marker, the triangles marking curves cut at a
+        window edge.
     mark_start : bool
         Also mark the start point (open diamonds).
     lw : float
@@ -784,7 +796,9 @@ def plot_diagram(diagram, ax=None, shifts=None, labels=None, pairs=None, *, comp
     -------
     matplotlib.axes.Axes
         With ``ax.flexkin`` a :class:`DiagramPlot` (lines by ``(branch id,
-        component)``, marker collections, windows, shifts, labels).
+        component)``, marker collections, windows, shifts, labels). A periodic
+        ``lam`` spans exactly one period (its window). A new figure (``ax=None``)
+        is 7 in wide with fixed margins (:func:`diagram_axes`).
     """
     names = tuple(diagram.names)
     state_names = names[:-1]
