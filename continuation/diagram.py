@@ -187,12 +187,13 @@ class Diagram:
         return f"Diagram({len(self.branches)} branches, points {kinds})"
 
     def points_of_kind(self, *kinds) -> list[DiagramPoint]:
-        """Points whose kind is one of ``kinds`` (``"bifurcation"`` matches both
-        simple and multiple bifurcations)."""
+        """Points whose kind is one of ``kinds`` (``"bifurcation"`` matches
+        simple and multiple bifurcations and crossings of singular curves)."""
         out = []
         for p in self.points:
             for k in kinds:
-                if p.kind == k or (k == "bifurcation" and p.kind.endswith("bifurcation")):
+                if p.kind == k or (k == "bifurcation" and (
+                        p.kind.endswith("bifurcation") or p.kind == "crossing of singular curves")):
                     out.append(p)
                     break
         return out

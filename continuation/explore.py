@@ -14,7 +14,8 @@ from .bifurcation import analyze_point, bifurcation_tangents, start_on_ray
 from .branch import Branch, Segment, SpecialPoint, Termination
 from .diagram import Diagram
 from .errors import ConvergenceError, SingularJacobianError
-from .explore_singular import explore_singular, is_singular_start
+from .explore_singular import (explore_singular, is_singular_start, lam_window, reduce_lam,
+                               singular_along)
 from .problem import Problem, solve
 from ..errors import InputError, InputTypeError
 
@@ -60,9 +61,17 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
     u0, lam0
         Start point (corrected by Newton's method).
     lam_range : (float, float), optional
-        Bound on the parameter (reported when hit).
+        Window on the parameter: branches stop at its ends (reported in
+        ``meta["bounds"]``). On a periodic parameter (``problem.periods[-1] > 0``,
+        e.g. the angle of a circular path) a window covering at least one
+        period does not cut the branches: they are followed until they close
+        modulo the periods, so the diagram is the same for every such window,
+        and the parameter of every point is reduced into the reference period
+        ``[lo, lo + period)`` (``[0, period)`` when unbounded;
+        :func:`~continuation.explore_singular.lam_window`). ``lam0`` must lie
+        in the window.
     box : (lower, upper), optional
-        Bounds on the state.
+        Bounds on the state (``n`` entries each); branches stop there.
     max_branches : int
         Budget of traced branches; the queue left when it is spent is reported.
     delta : float
@@ -80,15 +89,28 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
         a diagram is built by :func:`continuation.explore_singular.explore_singular`
         on the extended system. ``"auto"`` decides from the start point: Newton
         at fixed ``lam0`` fails on a singular ``R_u``, or ``[R_u R_lam]`` is
-        rank-deficient there.
+        rank-deficient there, and at the points of the singular curve at
+        ``lam0 +- 1e-2`` as well
+        (:func:`~continuation.explore_singular.singular_along`; an isolated
+        bifurcation point as start gives a regular diagram).
     **anm_options
         Passed to :class:`ANMOptions` (``order``, ``eps``, ``tol``, ``max_steps`` ...).
 
     Returns
     -------
     Diagram
-        With ``meta["bounds"]`` counting the branches stopped by each bound and
-        ``meta["pending"]`` the rays left unexplored when the budget ran out.
+        A graph: every branch has the id of the point it leaves from
+        (``start``) and of the bifurcation point it arrives at (``end``), or
+        ``end = None`` when it stopped otherwise (at a bound of the window or
+        box, the step budget, ...: ``branch.termination`` says which; a branch
+        closed on itself ends at its start). ``meta["bounds"]`` counts the
+        branches stopped by each termination, ``meta["pending"]`` the rays
+        left unexplored when the budget ran out, ``meta["failed_rays"]`` the
+        rays along which no branch could be started, ``meta["lam_period"]``
+        the period of the parameter (``None``: not periodic) and
+        ``meta["lam_reference"]`` the start of the period points are reduced
+        into (``None``: not reduced); ``diagram.periods`` holds the period of
+        every unknown.
     """
     if not isinstance(problem, Problem):
         raise InputTypeError(f"`problem` must be a continuation.Problem, got {type(problem).__name__}")
@@ -99,26 +121,34 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
     if singular not in ("auto", True, False):
         raise InputError(f"`singular` must be 'auto', True or False, got {singular!r}")
     opts = ANMOptions(lam_range=lam_range, box=box, bifurcations="stop", **anm_options)
+    if opts.lam_range is not None and not opts.lam_range[0] <= float(lam0) <= opts.lam_range[1]:
+        raise InputError(f"`lam0` = {float(lam0)!r} is outside `lam_range` = {opts.lam_range!r}")
     if singular == "auto":
         try:
             u_s = solve(problem, lam0, u0, tol=min(opts.tol, 1e-12))
-            singular = is_singular_start(problem, np.append(u_s, float(lam0)))
+            U_s = np.append(u_s, float(lam0))
+            singular = is_singular_start(problem, U_s) and singular_along(problem, U_s)
         except (SingularJacobianError, ConvergenceError):
-            singular = is_singular_start(problem, np.append(np.asarray(u0, float), float(lam0)),
-                                         rtol=1e-4)
+            U_g = np.append(np.asarray(u0, float), float(lam0))
+            singular = is_singular_start(problem, U_g, rtol=1e-4) and singular_along(problem, U_g)
             if not singular:
                 raise
     if singular:
         kw = {k: v for k, v in anm_options.items() if k in ("order", "eps", "tol", "max_steps")}
         return explore_singular(problem, u0, lam0, max_curves=max_branches, delta=delta,
                                 point_tol=point_tol, callback=callback, lam_range=lam_range,
-                                **kw)
+                                box=box, **kw)
+    period = float(problem.periods[-1])
+    trace_range, ref = lam_window(opts.lam_range, period)
+    if trace_range != opts.lam_range:
+        opts = replace(opts, lam_range=trace_range)
     u0 = solve(problem, lam0, u0, tol=min(opts.tol, 1e-12))
     U0 = np.append(u0, float(lam0))
     dg = Diagram(problem.names, problem, meta={
         "problem": problem.name, "params": dict(problem.params), "options": opts.as_dict(),
-        "lam_range": lam_range, "delta": delta})
-    start = dg.add_point("start", U0)
+        "lam_range": lam_range, "trace_range": trace_range, "delta": delta,
+        "lam_period": period if period > 0 else None, "lam_reference": ref})
+    start = dg.add_point("start", reduce_lam(U0, ref, period, point_tol))
     t0 = initial_tangent(problem, U0, 1)
     ws = _Workspace(problem, opts.order)
     _, J0 = problem.jacobian_U(U0)
@@ -170,7 +200,8 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
                 an = analyze_point(problem, bp.U, scale=scale)
                 dirs = bifurcation_tangents(problem, an, seed=seed)
                 kind = an.kind if an.kernel_dim >= 2 else "bifurcation (unconfirmed rank)"
-                Q = dg.add_point(kind, bp.U, kernel_dim=an.kernel_dim, rays=dirs.rays,
+                Q = dg.add_point(kind, reduce_lam(bp.U, ref, period, point_tol),
+                                 kernel_dim=an.kernel_dim, rays=dirs.rays,
                                  explored=[None] * len(dirs.rays),
                                  info={"singular_values": an.singular_values.tolist(),
                                        "degenerate_abe": dirs.degenerate,
@@ -197,7 +228,8 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
         for f in br.folds:
             F = dg.find_point(f.U, point_tol, kinds=["fold"])
             if F is None:
-                F = dg.add_point("fold", f.U, info={"d2lam": f.info.get("d2", math.nan)})
+                F = dg.add_point("fold", reduce_lam(f.U, ref, period, point_tol),
+                                 info={"d2lam": f.info.get("d2", math.nan)})
             if b.id not in F.branches:
                 F.branches.append(b.id)
         if callback is not None:

@@ -9,6 +9,23 @@ point are found from the algebraic bifurcation equations of ``R`` (second
 derivatives by Taylor arithmetic), a point is predicted a little way along
 each of them and put back onto a singular curve by Newton's method on the
 extended system, and every curve not seen before is traced in turn.
+
+The diagram is a graph. Its nodes are the start point and the crossings; each
+traced curve is cut at its crossings, and every piece between two consecutive
+nodes is one diagram branch with its ``start`` and ``end`` point ids (a closed
+loop through the start alone is one branch from the start to the start). A
+branch that ends because the curve left the window, the box or the step budget
+has ``end = None``: its ``branch.termination`` says why. A branch leaving a
+crossing starts within ``delta`` of it (the first traced point on that curve).
+
+Periodic parameter. When the problem's parameter has a period (``problem.periods[-1]``,
+e.g. the angle of a circular path) and the window ``lam_range`` covers at least
+one period, the window does not bound the tracing: every curve is followed
+until it closes modulo the periods, so the diagram is the same for every such
+window. The parameter of every point is reported in the window's reference
+period ``[lo, lo + period)`` (``[0, period)`` for an unbounded window), see
+:func:`lam_window`. A window shorter than a period bounds the curves, each
+traced in both directions from its start.
 """
 
 from __future__ import annotations
@@ -19,14 +36,19 @@ from collections import deque
 
 import numpy as np
 
+from .anm import ANMOptions
 from .bifurcation import analyze_point, bifurcation_tangents
+from .branch import Branch, Counters, Segment, Termination
 from .diagram import Diagram
-from .errors import ConvergenceError
+from .errors import ConvergenceError, SingularJacobianError
 from .problem import Problem
-from .singular import SingularCurveProblem, continue_singular, kernel_analysis, solve_singular
+from .singular import continue_singular, kernel_analysis, solve_singular
 from ..errors import InputError
 
 log = logging.getLogger("flexkin.continuation")
+
+CROSSING = "crossing of singular curves"
+"""Kind of the diagram points where two (or more) curves of singular points cross."""
 
 
 def is_singular_start(problem: Problem, U, rtol: float = 1e-8) -> bool:
@@ -36,9 +58,363 @@ def is_singular_start(problem: Problem, U, rtol: float = 1e-8) -> bool:
     return ka.rank < problem.n
 
 
+def singular_along(problem: Problem, U, *, h: float = 1e-2, rtol: float = 1e-6) -> bool:
+    """Whether the solutions near ``U`` are singular too (a curve of singular points).
+
+    A single singular point (a bifurcation point of a regular diagram) is
+    singular alone; on a curve of singular points (an architectural
+    singularity) the points at ``lam +- h`` found by :func:`solve_singular`
+    from ``u`` are solutions of ``R = 0`` (``mu = 0``) with ``[R_u R_lam]``
+    rank-deficient as well.
+
+    Parameters
+    ----------
+    problem : Problem
+    U : (n+1,) array_like
+        A solution ``(u, lam)``.
+    h : float
+        Offset in ``lam`` of the two probe points.
+    rtol : float
+        Relative rank threshold at the probes (their accuracy is that of the
+        extended Newton, ~1e-12).
+
+    Returns
+    -------
+    bool
+    """
+    U = np.asarray(U, dtype=float).reshape(-1)
+    if not is_singular_start(problem, U, rtol=1e-4):
+        return False
+    n = problem.n
+    for lam in (U[-1] - h, U[-1] + h):
+        try:
+            s = solve_singular(problem, float(lam), U[:n], maxiter=25)
+        except (ConvergenceError, SingularJacobianError, InputError, np.linalg.LinAlgError):
+            return False
+        if abs(s.mu) > 1e-8 or np.max(np.abs(problem.wrap(s.U - U)[:n])) > 100 * h:
+            return False
+        if not is_singular_start(problem, s.U, rtol=rtol):
+            return False
+    return True
+
+
+def lam_window(lam_range, period: float):
+    """How a window on the parameter is traced and reported.
+
+    Parameters
+    ----------
+    lam_range : (float, float) or None
+        The user's window (``None``: unbounded; ends may be infinite).
+    period : float
+        Period of the parameter (``0``: not periodic).
+
+    Returns
+    -------
+    trace_range : (float, float) or None
+        The bound passed to the continuation: ``None`` when the parameter is
+        periodic and the window covers at least one period (the curves are
+        followed until they close modulo the period), else the window.
+    ref : float or None
+        On a periodic parameter with such a window, the start of the reference
+        period ``[ref, ref + period)`` into which the parameter of every point
+        is reduced: the lower end of the window, else ``upper - period``, else
+        0. ``None`` when points are not reduced.
+    """
+    if lam_range is None:
+        lo, hi = -math.inf, math.inf
+    else:
+        lo, hi = (float(x) for x in lam_range)
+    if period > 0 and hi - lo >= period * (1.0 - 1e-12):
+        ref = lo if math.isfinite(lo) else (hi - period if math.isfinite(hi) else 0.0)
+        return None, ref
+    return (None if lam_range is None else (lo, hi)), None
+
+
+def reduce_lam(U, ref, period: float, tol: float = 1e-9) -> np.ndarray:
+    """``U`` with its parameter reduced into ``[ref, ref + period)`` (a copy).
+
+    A parameter within ``tol`` of ``ref + period`` goes to ``ref`` (a point on
+    the window's upper end is the same as on its lower end). ``ref = None``
+    returns an unchanged copy.
+    """
+    U = np.array(U, dtype=float, copy=True)
+    if ref is None or not period > 0:
+        return U
+    x = (U[-1] - ref) % period
+    if x > period - tol:
+        x -= period
+    U[-1] = ref + x
+    return U
+
+
+# --------------------------------------------------------------------------------------
+# cutting curves into diagram branches
+# --------------------------------------------------------------------------------------
+def _taylor_shift(c: np.ndarray, a: float) -> np.ndarray:
+    """Coefficients of ``p(a + x)`` from those of ``p(x)`` (rows: orders), Ruffini-Horner."""
+    q = np.array(c, dtype=float, copy=True)
+    K = q.shape[0] - 1
+    for i in range(K):
+        for j in range(K - 1, i - 1, -1):
+            q[j] += a * q[j + 1]
+    return q
+
+
+def _segment_part(seg: Segment, a0: float, a1: float, s0: float, shift=None) -> Segment:
+    """The part ``a0 <= a <= a1`` of ``seg`` as a segment starting at arc-length ``s0``
+    (its coefficients re-expanded at ``a0``; ``shift`` added to the values)."""
+    c = _taylor_shift(seg.coeffs, a0) if a0 > 0.0 else seg.coeffs.copy()
+    if shift is not None:
+        c[0] = c[0] + shift
+    h = a1 - a0
+    whole_end = a1 >= seg.a_max and seg.end is not None
+    # a cut segment has no corrected end point (its end is the polynomial's value)
+    end = seg.end + (0.0 if shift is None else shift) if whole_end else None
+    return Segment(c, h, s0, seg.rcond, seg.residual_end if whole_end else math.nan,
+                   seg.correction if whole_end else 0.0, end)
+
+
+def _arc_segments(curve, s_a: float, s_b: float, s_base: float = 0.0, shift=None) -> list:
+    """Segments of ``curve`` between global arc-lengths ``s_a < s_b``, re-based at ``s_base``."""
+    tiny = 1e-12 * max(1.0, curve.length)
+    out = []
+    s = s_base
+    for _, g0, seg in curve.segments:
+        g1 = g0 + seg.a_max
+        if g1 <= s_a + tiny or g0 >= s_b - tiny:
+            continue
+        a0 = max(s_a - g0, 0.0)
+        a1 = min(s_b - g0, seg.a_max)
+        if a1 - a0 <= tiny:
+            continue
+        part = _segment_part(seg, a0, a1, s, shift)
+        out.append(part)
+        s += part.a_max
+    return out
+
+
+def _piece_at(curve, s: float):
+    """``(piece index, local arc-length)`` of global arc-length ``s``."""
+    edges = np.cumsum([0.0] + [b.length for b in curve.branches])
+    i = int(np.clip(np.searchsorted(edges, s, side="right") - 1, 0, len(curve.branches) - 1))
+    return i, float(np.clip(s - edges[i], 0.0, curve.branches[i].length))
+
+
+def _projected_tangent(seg: Segment, a: float, cols) -> np.ndarray:
+    d = seg.derivative(a)[cols]
+    return d / np.linalg.norm(d)
+
+
+def _classify_crossing(problem: Problem, U, curve, s) -> tuple[str, dict, int]:
+    """Kind, info and kernel dimension of a crossing located on ``curve`` at ``s``.
+
+    In the original system: the kernel dimension of ``[R_u R_lam]`` and the
+    corank of ``R_u`` (analysis at the located point); in the extended system
+    of the curve: its kernel dimension at the curve's extended state there.
+    """
+    n = problem.n
+    an = analyze_point(problem, U, rtol=1e-7)
+    ka = kernel_analysis(problem, U, rtol=1e-7)
+    piece, loc = _piece_at(curve, s)
+    b = curve.branches[piece]
+    Xe = b(loc)
+    Xe[:n] = U[:n]
+    Xe[-1] = U[-1]
+    ane = analyze_point(b.problem, Xe, rtol=1e-7)
+    corank_u = n - ka.rank_u
+    kind = CROSSING if corank_u >= 2 else "singular point (corank 1, unconfirmed crossing)"
+    info = {
+        "singular_curves": True,
+        "original": {"kernel_dim_J": an.kernel_dim, "rank_J": an.rank, "rank_Ru": ka.rank_u,
+                     "corank_Ru": corank_u, "classification": an.kind,
+                     "sv_J": an.singular_values.tolist(), "sv_Ru": ka.sv_u.tolist()},
+        "extended": {"kernel_dim": ane.kernel_dim, "rank": ane.rank,
+                     "classification": ane.kind if ane.kernel_dim >= 2 else "regular point",
+                     "sv_min": ane.singular_values[-2:].tolist()},
+    }
+    return kind, info, an.kernel_dim
+
+
+def _match_rays(dg: Diagram, arc, cols, ray_cos: float = 0.9) -> None:
+    """Mark the rays of the arc's end points along which it leaves / arrives."""
+    segs = arc.branch.segments
+    for pid, seg, a, sign in ((arc.start, segs[0], 0.0, 1.0),
+                              (arc.end, segs[-1], segs[-1].a_max, -1.0)):
+        if pid is None:
+            continue
+        P = dg.points[pid]
+        if not P.rays:
+            continue
+        t = sign * _projected_tangent(seg, a, cols)
+        cos = np.array([float(t @ r) for r in P.rays])
+        j = int(np.argmax(cos))
+        if cos[j] >= ray_cos and P.explored[j] is None:
+            P.explored[j] = arc.id
+
+
+class _Explorer:
+    """State of one :func:`explore_singular` run."""
+
+    def __init__(self, problem, dg, start_id, delta, point_tol, ref, period, window, kw):
+        self.problem = problem
+        self.dg = dg
+        self.start_id = start_id
+        self.delta = delta
+        self.point_tol = point_tol
+        self.ref = ref
+        self.period = period
+        self.window = window
+        self.kw = kw
+        self.curves = []
+        self.samples: dict = {}
+        self.queue = deque()
+        self.failed = 0
+        n = problem.n
+        self.cols = list(range(n)) + [2 * n + 1]
+
+    # --- points -------------------------------------------------------------------------
+    def crossing_point(self, x, curve):
+        """The diagram point of crossing ``x`` (new: classified, rays computed)."""
+        dg = self.dg
+        U = reduce_lam(x["U"], self.ref, self.period, self.point_tol)
+        P = dg.find_point(U, self.point_tol, kinds=None)
+        if P is not None and P.kind != "start":
+            return P, False
+        kind, info, kdim = _classify_crossing(self.problem, x["U"], curve, x["s"])
+        P = dg.add_point(kind, U, kernel_dim=kdim, info=info)
+        an = analyze_point(self.problem, P.U, rtol=1e-7)
+        dirs = bifurcation_tangents(self.problem, an)
+        P.rays = dirs.rays
+        P.explored = [None] * len(dirs.rays)
+        P.info["degenerate_abe"] = dirs.degenerate
+        return P, True
+
+    def queue_rays(self, P) -> None:
+        """Put a point on every unexplored ray of ``P`` back onto a singular curve and
+        queue it (or mark the ray when it lies on a curve already traced)."""
+        wrap = self.problem.wrap
+        for j, r in enumerate(P.rays):
+            if P.explored[j] is not None:
+                continue
+            guess = P.U + self.delta * r
+            if self.window is not None and not (
+                    self.window[0] - self.point_tol <= guess[-1] <= self.window[1] + self.point_tol):
+                P.explored[j] = -1
+                P.info.setdefault("rays_outside_window", []).append(j)
+                continue
+            try:
+                s = solve_singular(self.problem, float(guess[-1]), guess[:-1])
+            except (ConvergenceError, InputError, np.linalg.LinAlgError):
+                P.explored[j] = -1
+                self.failed += 1
+                continue
+            if abs(s.mu) > 1e-8 or np.max(np.abs(wrap(s.U - P.U))) > 10 * self.delta:
+                P.explored[j] = -1
+                self.failed += 1
+                continue
+            k = _on_curves(self.curves, s.U, self.point_tol, wrap, self.samples)
+            if k is not None:
+                ids = self.dg.meta["curves"][k]["branches"]
+                if ids:
+                    P.explored[j] = ids[0]
+            else:
+                self.queue.append((s.U, P.id, j))
+
+    # --- curves -------------------------------------------------------------------------
+    def add_curve(self, curve, origin: int, from_start: bool, direction: int) -> list:
+        """Cut a traced curve at its crossings and store the pieces as diagram branches."""
+        dg = self.dg
+        L = curve.length
+        new_points = []
+        nodes = []
+        for x in curve.crossings(per_segment=4):
+            P, new = self.crossing_point(x, curve)
+            if new:
+                new_points.append(P)
+            nodes.append((float(x["s"]), P.id))
+        near = 20.0 * self.delta
+        end_node = None
+        if not curve.closed and L > 0.0 and curve.termination is Termination.LAM_RANGE and (
+                not nodes or nodes[-1][0] < L - near):
+            # a crossing exactly on the window's end: the test function does not
+            # change sign before the curve stops there
+            piece, _, seg = curve.segments[-1]
+            U_end = curve.branches[piece].problem.project(
+                seg.end if seg.end is not None else seg(seg.a_max))
+            ka = kernel_analysis(self.problem, U_end)
+            if self.problem.n >= 2 and ka.sv_u[-2] <= 1e-6 * ka.sv[0]:
+                P, new = self.crossing_point({"U": U_end, "s": L}, curve)
+                if new:
+                    new_points.append(P)
+                end_node = P.id
+        if curve.closed:
+            if from_start:
+                nodes = [(0.0, origin)] + nodes + [(L, origin)]
+                arcs = [(nodes[i], nodes[i + 1]) for i in range(len(nodes) - 1)]
+                seam = None
+            elif nodes:
+                arcs = [(nodes[i], nodes[i + 1]) for i in range(len(nodes) - 1)]
+                seam = (nodes[-1], nodes[0])
+            else:  # a loop with no crossing, reached from a point it does not pass through
+                arcs = [((0.0, origin), (L, origin))]
+                seam = None
+        else:
+            head = [] if (not from_start and nodes and nodes[0][1] == origin
+                          and nodes[0][0] <= near) else [(0.0, origin)]
+            nodes = head + nodes + [(L, end_node)]
+            arcs = [(nodes[i], nodes[i + 1]) for i in range(len(nodes) - 1)]
+            seam = None
+        pieces = []
+        for (sa, ia), (sb, ib) in arcs:
+            pieces.append((ia, ib, sb, _arc_segments(curve, sa, sb)))
+        if seam is not None:
+            (sa, ia), (sb, ib) = seam
+            n = self.problem.n
+            shift = np.zeros(2 * n + 2)
+            if curve.period_shift is not None:
+                shift[:n] = curve.period_shift[:n]
+                shift[-1] = curve.period_shift[-1]
+            segs = _arc_segments(curve, sa, L)
+            s_base = segs[-1].s1 if segs else 0.0
+            segs += _arc_segments(curve, 0.0, sb, s_base, shift)
+            pieces.append((ia, ib, sb, segs))
+        ids = []
+        counters = curve.counters
+        opts = curve.branches[0].options
+        names = curve.branches[0].problem.names
+        for ia, ib, sb, segs in pieces:
+            if not segs:
+                continue
+            length = segs[-1].s1
+            if ia is not None and ia == ib and length <= near and not (curve.closed and len(pieces) == 1):
+                continue  # a stub across the crossing the curve was started from
+            if ib is None or (ib == end_node and sb >= L):
+                term, msg = curve.termination, curve.message
+            elif ib == self.start_id and curve.closed:
+                term, msg = Termination.CLOSED, curve.message
+            else:
+                term, msg = Termination.BIFURCATION, f"reached a {dg.points[ib].kind}"
+            br = Branch(None, segs, term, counters if not ids else Counters(), opts,
+                        direction=direction, message=msg, names=names)
+            br._loaded_points = []  # no folds / events are located on the extended arcs
+            arc = dg.add_branch(br, start=ia, end=ib, kind="singular", columns=self.cols)
+            _match_rays(dg, arc, self.cols)
+            ids.append(arc.id)
+        dg.meta.setdefault("curves", []).append({
+            "branches": ids, "termination": curve.termination.name, "closed": curve.closed,
+            "direction": direction, "message": curve.message,
+            "period_shift": None if curve.period_shift is None else curve.period_shift.tolist(),
+            "steps": curve.counters.steps})
+        for P in new_points:
+            self.queue_rays(P)
+        return ids
+
+
 def _on_curves(curves, U, tol, wrap, samples=None):
     lam = float(U[-1])
     for j, c in enumerate(curves):
+        if c.length <= 0.0:
+            continue
         if samples is not None:  # cheap rejection on dense samples of the curve
             if j not in samples:
                 samples[j] = c.states(per_segment=12)
@@ -57,7 +433,7 @@ def _on_curves(curves, U, tol, wrap, samples=None):
 def explore_singular(problem: Problem, u0, lam0, *, max_curves: int = 64, delta: float = 1e-3,
                      point_tol: float = 1e-6, order: int = 20, eps: float = 1e-8,
                      tol: float = 1e-10, max_steps: int = 2000, callback=None,
-                     lam_range=None, **options) -> Diagram:
+                     lam_range=None, box=None, **options) -> Diagram:
     """The diagram of curves of singular points reachable from ``(u0, lam0)``.
 
     Parameters
@@ -67,101 +443,102 @@ def explore_singular(problem: Problem, u0, lam0, *, max_curves: int = 64, delta:
         A point on (or near) a curve of singular points; put onto it by
         :func:`~continuation.singular.solve_singular`.
     max_curves : int
-        Budget of curves.
+        Budget of traced curves (each direction of an open curve counts).
     delta : float
         Distance from a crossing at which the other curves are sought.
     point_tol : float
         Max-norm distance under which two points (or a point and a curve) coincide.
     order, eps, tol, max_steps, **options
         Passed to :func:`~continuation.singular.continue_singular`.
+    lam_range : (float, float), optional
+        Window on the parameter. On a periodic parameter a window covering a
+        period does not bound the curves (see the module notes and
+        :func:`lam_window`); otherwise the curves stop at its ends, each traced
+        in both directions from its start.
+    box : (lower, upper), optional
+        Bounds on the state ``u`` (``n`` entries each); the curves stop there.
     callback : callable, optional
         ``callback(diagram, n_pending)`` after each curve.
 
     Returns
     -------
     Diagram
-        Branches of kind ``"singular"`` (their ``columns`` select ``(u, lam)``
-        from the extended unknowns); the crossings as bifurcation points with
-        ``info["singular_curves"] = True``.
+        A graph: branches of kind ``"singular"`` (their ``columns`` select
+        ``(u, lam)`` from the extended unknowns) between the start point and
+        the crossings, points of kind :data:`CROSSING` with ``info["original"]``
+        (kernel dimension and rank of ``[R_u R_lam]``, corank of ``R_u``, and
+        the classification :func:`~continuation.bifurcation.analyze_point`
+        gives it) and ``info["extended"]`` (kernel dimension of the extended
+        system of the curve there). ``meta["curves"]`` lists the traced curves
+        (their branch ids, termination, closure); ``meta["lam_period"]`` and
+        ``meta["lam_reference"]`` say how the parameter of the points was
+        reduced (``diagram.periods`` holds the period of every unknown).
+
+    Raises
+    ------
+    InputError
+        Bad options, or ``lam0`` outside ``lam_range``.
+    ConvergenceError
+        When the start does not converge to a point of a singular curve.
     """
     if isinstance(max_curves, bool) or not isinstance(max_curves, int) or max_curves < 1:
         raise InputError(f"`max_curves` must be an integer >= 1, got {max_curves!r}")
+    if lam_range is not None:
+        lam_range = ANMOptions(lam_range=lam_range).lam_range
+        if not lam_range[0] <= float(lam0) <= lam_range[1]:
+            raise InputError(f"`lam0` = {float(lam0)!r} is outside `lam_range` = {lam_range!r}")
+    period = float(problem.periods[-1])
+    trace_range, ref = lam_window(lam_range, period)
     sol = solve_singular(problem, float(lam0), u0, presolve=20)
-    wrap = problem.wrap
+    if abs(sol.mu) > 1e-8:
+        raise ConvergenceError(
+            f"explore_singular: the start at {problem.lam_name} = {float(lam0):g}", abs(sol.mu),
+            sol.iterations, math.nan,
+            reason="converged to a singular point off the solution set (mu != 0)")
     dg = Diagram(problem.names, problem, meta={
         "problem": problem.name, "params": dict(problem.params), "singular_curves": True,
-        "options": {"order": order, "eps": eps, "tol": tol, "delta": delta}})
-    start = dg.add_point("start", sol.U, info={"singular": True, "mu": sol.mu})
-    curves = []
-    samples: dict = {}
-    queue = deque([(sol.U.copy(), start.id, None)])
-    failed = 0
-    while queue and len(curves) < max_curves:
-        U, origin, ray = queue.popleft()
-        k = _on_curves(curves, U, point_tol, wrap, samples)
-        if k is not None:
-            if ray is not None:
-                dg.points[origin].explored[ray] = dg.meta["curves"][k]["branches"][0]
-            continue
-        curve = continue_singular(problem, U[:-1], U[-1], 1, order=order, eps=eps, tol=tol,
-                                  max_steps=max_steps, correct_start=False, lam_range=lam_range,
-                                  **options)
-        curves.append(curve)
-        n = problem.n
-        ids = []
-        for b in curve.branches:
-            ext: SingularCurveProblem = b.problem
-            cols = list(range(n)) + [ext.lam_column]
-            db = dg.add_branch(b, start=origin if not ids else None, kind="singular",
-                               columns=cols)
-            ids.append(db.id)
+        "options": {"order": order, "eps": eps, "tol": tol, "delta": delta},
+        "lam_range": lam_range, "trace_range": trace_range,
+        "lam_period": period if period > 0 else None, "lam_reference": ref, "box": box})
+    start = dg.add_point("start", reduce_lam(sol.U, ref, period, point_tol),
+                         info={"singular": True, "mu": sol.mu})
+    kw = dict(order=order, eps=eps, tol=tol, max_steps=max_steps, correct_start=False,
+              lam_range=trace_range, box=box, **options)
+    ex = _Explorer(problem, dg, start.id, delta, point_tol, ref, period, trace_range, kw)
+    ex.queue.append((sol.U.copy(), start.id, None))
+    while ex.queue and len(ex.curves) < max_curves:
+        U, origin, ray = ex.queue.popleft()
         if ray is not None:
-            dg.points[origin].explored[ray] = ids[0]
-        dg.meta.setdefault("curves", []).append({
-            "branches": ids, "termination": curve.termination.name, "closed": curve.closed,
-            "period_shift": None if curve.period_shift is None else curve.period_shift.tolist(),
-            "steps": curve.counters.steps})
-        for x in curve.crossings(per_segment=4):
-            P = dg.find_point(x["U"], point_tol, kinds=["simple bifurcation", "multiple bifurcation"])
-            new = P is None
-            if new:
-                an = analyze_point(problem, x["U"], rtol=1e-7)
-                P = dg.add_point("simple bifurcation", x["U"], kernel_dim=an.kernel_dim,
-                                 info={"singular_curves": True, "sv_u": list(map(float, x["sv_u"])),
-                                       "corank_u": 2})
-            for bid in ids:
-                if bid not in P.branches:
-                    P.branches.append(bid)
-            if not new:
+            if dg.points[origin].explored[ray] is not None:
                 continue
-            an = analyze_point(problem, P.U, rtol=1e-7)
-            dirs = bifurcation_tangents(problem, an)
-            P.rays = dirs.rays
-            P.explored = [None] * len(dirs.rays)
-            for j, r in enumerate(dirs.rays):
-                guess = P.U + delta * r
-                try:
-                    s = solve_singular(problem, float(guess[-1]), guess[:-1])
-                except (ConvergenceError, ValueError, np.linalg.LinAlgError):
-                    P.explored[j] = -1
-                    failed += 1
-                    continue
-                Us = s.U
-                if abs(s.mu) > 1e-8 or np.max(np.abs(wrap(Us - P.U))) > 10 * delta:
-                    P.explored[j] = -1
-                    failed += 1
-                    continue
-                k = _on_curves(curves, Us, point_tol, wrap, samples)
-                if k is not None:
-                    P.explored[j] = dg.meta["curves"][k]["branches"][0]
-                else:
-                    queue.append((Us, P.id, j))
+            k = _on_curves(ex.curves, U, point_tol, problem.wrap, ex.samples)
+            if k is not None:
+                ids = dg.meta["curves"][k]["branches"]
+                dg.points[origin].explored[ray] = ids[0] if ids else -1
+                continue
+        n_before = len(dg.meta.get("curves", []))
+        for direction in (1, -1):
+            curve = continue_singular(problem, U[:-1], U[-1], direction, **kw)
+            ex.curves.append(curve)
+            ex.add_curve(curve, origin, ray is None, direction)
+            if curve.closed:
+                break
+        if ray is not None and dg.points[origin].explored[ray] is None:
+            ids = [i for c in dg.meta["curves"][n_before:] for i in c["branches"]]
+            if ids:
+                dg.points[origin].explored[ray] = ids[-1]
+            else:  # nothing could be traced from the ray's start
+                dg.points[origin].explored[ray] = -1
+                ex.failed += 1
+                log.warning("no branch left point %d along ray %d", origin, ray)
         if callback is not None:
-            callback(dg, len(queue))
-    dg.meta.update({"n_curves": len(curves), "pending": len(queue), "failed_rays": failed,
-                    "budget_exhausted": bool(queue) and len(curves) >= max_curves,
+            callback(dg, len(ex.queue))
+    pending = sum(1 for p in dg.points for e in p.explored if e is None)
+    dg.meta.update({"n_curves": len(ex.curves), "pending": pending, "failed_rays": ex.failed,
+                    "budget_exhausted": bool(ex.queue) and len(ex.curves) >= max_curves,
                     "counters": dg.counters.as_dict()})
     return dg
 
 
-__all__ = ["explore_singular", "is_singular_start"]
+__all__ = ["CROSSING", "explore_singular", "is_singular_start", "lam_window", "reduce_lam",
+           "singular_along"]

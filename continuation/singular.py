@@ -1035,7 +1035,8 @@ def continue_singular(problem: Problem, u0, lam0, direction: int = 1, *, v0=None
                       reanchor: bool = True, anchor_min: float = 0.5, max_anchors: int = 100,
                       jump: bool = True, max_jumps: int = 50, correct_start: bool = True,
                       callback=None, order: int = 20, eps: float = 1e-6, tol: float = 1e-10,
-                      max_steps: int = 1000, lam_range=None, **anm_options) -> SingularCurve:
+                      max_steps: int = 1000, lam_range=None, box=None,
+                      **anm_options) -> SingularCurve:
     r"""Trace a curve of singular points of ``R(u, lam) = 0`` by the ANM on the extended system.
 
     Parameters
@@ -1075,7 +1076,11 @@ def continue_singular(problem: Problem, u0, lam0, direction: int = 1, *, v0=None
         ``callback(segment, continuer)`` after each step; ``False`` stops.
     order, eps, tol, max_steps, lam_range, **anm_options
         As for :func:`~continuation.continue_branch` (``max_steps`` counts the
-        steps of all pieces). The engine's bifurcation detection is off by
+        steps of all pieces).
+    box : (array_like, array_like), optional
+        Lower and upper bounds (``n`` entries each, ``+-inf`` for none) of the
+        state ``u`` of the original problem; the curve stops (``BOX``) where it
+        leaves the box (``v`` and ``mu`` are not bounded). The engine's bifurcation detection is off by
         default on the extended system (``bifurcations="off"``): the crossings
         with other singular curves are located by :meth:`SingularCurve.crossings`.
 
@@ -1116,8 +1121,18 @@ def continue_singular(problem: Problem, u0, lam0, direction: int = 1, *, v0=None
         # the crossings with other singular curves are found by SingularCurve.crossings();
         # the engine's determinant test sees them as even crossings (costly to locate)
         anm_options.setdefault("bifurcations", "off")
+    if box is not None:
+        try:
+            lo_b, hi_b = (np.asarray(b, dtype=float).reshape(-1) for b in box)
+        except (TypeError, ValueError):
+            raise InputError(f"`box` must be a pair (lower, upper) of arrays, got {box!r}") from None
+        if lo_b.shape != (n,) or hi_b.shape != (n,):
+            raise InputError(f"`box` bounds must have n = {n} entries, got {lo_b.size} and "
+                             f"{hi_b.size}")
+        free = np.full(n + 1, np.inf)
+        box = (np.concatenate([lo_b, -free]), np.concatenate([hi_b, free]))
     opts = ANMOptions(order=order, eps=eps, tol=tol, max_steps=max_steps, lam_range=lam_range,
-                      **anm_options)
+                      box=box, **anm_options)
     if correct_start:
         sol = solve_singular(problem, lam0, u0, v_guess=v0, tol=min(tol, 1e-12))
         ext, X = sol.problem, sol.X

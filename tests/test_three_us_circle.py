@@ -95,8 +95,9 @@ def test_residual_and_self_motion_found(problem, diagram):
         pieces = [diagram.branches[i] for i in c["branches"]]
         for b in pieces:
             for seg in b.branch.segments:
-                X = b.states(seg.s0 + seg.a_max) if seg.end is None else seg.end[b.columns]
-                assert np.max(np.abs(problem.residual_U(X))) <= 1e-10
+                if seg.end is None:  # cut at a crossing: not a corrected step end
+                    continue
+                assert np.max(np.abs(problem.residual_U(seg.end[b.columns]))) <= 1e-10
         U = np.vstack([b.sample(200)[1] for b in pieces])
         if np.max(np.abs(U[:, 0:6:2] - np.pi / 2)) <= 1e-8:
             found = True
