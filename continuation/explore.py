@@ -42,6 +42,12 @@ def _shifted(branch: Branch, first: Segment) -> Branch:
                   direction=branch.direction, message=branch.message, bifurcations=bifs)
 
 
+def _failure(P, ray: int, reason: str) -> dict:
+    """The record of a ray that could not be followed (``meta["failures"]``)."""
+    return {"point": P.id, "kind": P.kind, "lam": P.lam, "kernel_dim": P.kernel_dim, "ray": ray,
+            "degenerate_abe": bool(P.info.get("degenerate_abe", False)), "reason": reason}
+
+
 def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branches: int = 200,
             delta: float = 1e-3, point_tol: float = 1e-6, ray_cos: float = 0.98,
             callback=None, seed: int = 0, singular="auto", **anm_options) -> Diagram:
@@ -106,7 +112,9 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
         closed on itself ends at its start). ``meta["bounds"]`` counts the
         branches stopped by each termination, ``meta["pending"]`` the rays
         left unexplored when the budget ran out, ``meta["failed_rays"]`` the
-        rays along which no branch could be started, ``meta["lam_period"]``
+        number of rays along which no branch could be started and
+        ``meta["failures"]`` one record for each (point id, kind, ``lam``,
+        kernel dimension, ray index and the reason), ``meta["lam_period"]``
         the period of the parameter (``None``: not periodic) and
         ``meta["lam_reference"]`` the start of the period points are reduced
         into (``None``: not reduced); ``diagram.periods`` holds the period of
@@ -157,7 +165,7 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
     jobs = deque([(start.id, None, t0), (start.id, None, -t0)])
     bounds: dict[str, int] = {}
     messages: list[str] = []  # why branches that did not end at a bifurcation point stopped
-    failed_rays = 0
+    failures: list[dict] = []  # rays along which no branch could be started, and why
     while jobs:
         if len(dg.branches) >= max_branches:
             break
@@ -174,7 +182,9 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
                     break
             if U_s is None:
                 P.explored[ray_idx] = -1
-                failed_rays += 1
+                failures.append(_failure(P, ray_idx, (
+                    f"Newton's method did not put the point predicted at distance {delta:g} "
+                    f"(and {delta / 10:g}, {delta / 100:g}) along the ray back onto R = 0")))
                 log.warning("could not leave point %d along ray %d", pid, ray_idx)
                 continue
         else:
@@ -184,9 +194,11 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
         cont = ANMContinuer(problem, U_s[:-1], U_s[-1], options=opts, tangent=t, correct_start=False)
         cont.run()
         br = cont.branch()
-        if not br.segments:
+        if not br.segments:  # never stored: a branch is at least one segment
             if ray_idx is not None:
                 P.explored[ray_idx] = -1
+                failures.append(_failure(P, ray_idx, f"no step could be taken from the ray's "
+                                                     f"start: {br.message}"))
             bounds[br.termination.name] = bounds.get(br.termination.name, 0) + 1
             messages.append(br.message)
             continue
@@ -212,6 +224,8 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
         else:
             bounds[br.termination.name] = bounds.get(br.termination.name, 0) + 1
             messages.append(br.message)
+            if br.termination is Termination.CLOSED:
+                end_id = pid  # a loop: it ends where it started
         b = dg.add_branch(br, start=pid, end=end_id)
         if ray_idx is not None:
             P.explored[ray_idx] = b.id
@@ -238,7 +252,7 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
     if not dg.branches:
         log.warning("no branch could be traced from the start point: %s", "; ".join(messages))
     dg.meta.update({"bounds": bounds, "messages": messages, "pending": pending,
-                    "failed_rays": failed_rays,
+                    "failed_rays": len(failures), "failures": failures,
                     "budget_exhausted": bool(jobs) and len(dg.branches) >= max_branches,
                     "counters": dg.counters.as_dict()})
     return dg

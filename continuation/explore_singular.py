@@ -33,6 +33,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import deque
+from dataclasses import replace
 
 import numpy as np
 
@@ -42,7 +43,7 @@ from .branch import Branch, Counters, Segment, Termination
 from .diagram import Diagram
 from .errors import ConvergenceError, SingularJacobianError
 from .problem import Problem
-from .singular import continue_singular, kernel_analysis, solve_singular
+from .singular import _hermite_bridge, continue_singular, kernel_analysis, solve_singular
 from ..errors import InputError
 
 log = logging.getLogger("flexkin.continuation")
@@ -133,9 +134,10 @@ def lam_window(lam_range, period: float):
 def reduce_lam(U, ref, period: float, tol: float = 1e-9) -> np.ndarray:
     """``U`` with its parameter reduced into ``[ref, ref + period)`` (a copy).
 
-    A parameter within ``tol`` of ``ref + period`` goes to ``ref`` (a point on
-    the window's upper end is the same as on its lower end). ``ref = None``
-    returns an unchanged copy.
+    A parameter within ``tol`` below ``ref + period`` goes to ``ref`` (a point
+    on the window's upper end is the same as on its lower end), so the result
+    lies in ``[ref - tol, ref + period - tol]``. ``ref = None`` returns an
+    unchanged copy.
     """
     U = np.array(U, dtype=float, copy=True)
     if ref is None or not period > 0:
@@ -268,7 +270,7 @@ class _Explorer:
         self.curves = []
         self.samples: dict = {}
         self.queue = deque()
-        self.failed = 0
+        self.failures: list[dict] = []
         n = problem.n
         self.cols = list(range(n)) + [2 * n + 1]
 
@@ -304,13 +306,13 @@ class _Explorer:
                 continue
             try:
                 s = solve_singular(self.problem, float(guess[-1]), guess[:-1])
-            except (ConvergenceError, InputError, np.linalg.LinAlgError):
-                P.explored[j] = -1
-                self.failed += 1
+            except (ConvergenceError, InputError, np.linalg.LinAlgError) as e:
+                self.fail(P, j, f"Newton's method on the extended system from the point "
+                                f"predicted at distance {self.delta:g} along the ray failed: {e}")
                 continue
             if abs(s.mu) > 1e-8 or np.max(np.abs(wrap(s.U - P.U))) > 10 * self.delta:
-                P.explored[j] = -1
-                self.failed += 1
+                self.fail(P, j, f"Newton's method on the extended system from the point "
+                                f"predicted along the ray converged elsewhere (mu = {s.mu:.2e})")
                 continue
             k = _on_curves(self.curves, s.U, self.point_tol, wrap, self.samples)
             if k is not None:
@@ -319,6 +321,57 @@ class _Explorer:
                     P.explored[j] = ids[0]
             else:
                 self.queue.append((s.U, P.id, j))
+
+    def attach(self, segs: list, ia, ib) -> list:
+        """Make an arc start and end exactly on its points (modulo the periods).
+
+        An end within ``1e-6`` of its point (a crossing located on the exact
+        curve, the arc cut on its polynomial) is moved onto it by a quadratic
+        blend that vanishes at the other end of the segment (a change of the
+        order of the series accuracy); a start within ``20 delta`` (the first
+        point traced from a crossing) is joined to it by a cubic Hermite
+        segment along the curve's tangent.
+        """
+        cols = self.cols
+        wrap = self.problem.wrap
+        segs = list(segs)
+        if ia is not None:
+            first = segs[0]
+            d = wrap(self.dg.points[ia].U - first.start[cols])
+            gap = float(np.max(np.abs(d)))
+            if 0.0 < gap <= 1e-6:
+                c = first.coeffs.copy()
+                h = first.a_max
+                c[0, cols] += d
+                c[1, cols] -= 2.0 * d / h
+                c[2, cols] += d / (h * h)
+                segs[0] = replace(first, coeffs=c)
+            elif 1e-6 < gap <= 20.0 * self.delta:
+                t = first.unit_tangent(0.0)
+                XP = first.start.copy()
+                XP[cols] += d
+                if float(t @ (first.start - XP)) > 0.0:
+                    bridge = _hermite_bridge(XP, t, first.start, t, 0.0, first.order)
+                    h = bridge.a_max
+                    segs = [bridge] + [replace(sg, s0=sg.s0 + h) for sg in segs]
+        if ib is not None:
+            last = segs[-1]
+            h = last.a_max
+            d = wrap(self.dg.points[ib].U - last(h)[cols])
+            gap = float(np.max(np.abs(d)))
+            if 0.0 < gap <= 1e-6:
+                c = last.coeffs.copy()
+                c[2, cols] += d / (h * h)
+                end = None if last.end is None else last.end.copy()
+                if end is not None:
+                    end[cols] += d
+                segs[-1] = replace(last, coeffs=c, end=end)
+        return segs
+
+    def fail(self, P, j: int, reason: str) -> None:
+        P.explored[j] = -1
+        self.failures.append({"point": P.id, "kind": P.kind, "lam": P.lam,
+                              "kernel_dim": P.kernel_dim, "ray": j, "reason": reason})
 
     # --- curves -------------------------------------------------------------------------
     def add_curve(self, curve, origin: int, from_start: bool, direction: int) -> list:
@@ -394,6 +447,7 @@ class _Explorer:
                 term, msg = Termination.CLOSED, curve.message
             else:
                 term, msg = Termination.BIFURCATION, f"reached a {dg.points[ib].kind}"
+            segs = self.attach(segs, ia, ib)
             br = Branch(None, segs, term, counters if not ids else Counters(), opts,
                         direction=direction, message=msg, names=names)
             br._loaded_points = []  # no folds / events are located on the extended arcs
@@ -472,7 +526,9 @@ def explore_singular(problem: Problem, u0, lam0, *, max_curves: int = 64, delta:
         system of the curve there). ``meta["curves"]`` lists the traced curves
         (their branch ids, termination, closure); ``meta["lam_period"]`` and
         ``meta["lam_reference"]`` say how the parameter of the points was
-        reduced (``diagram.periods`` holds the period of every unknown).
+        reduced (``diagram.periods`` holds the period of every unknown);
+        ``meta["failed_rays"]`` counts the rays of crossings along which no
+        curve could be started, ``meta["failures"]`` says why for each.
 
     Raises
     ------
@@ -528,13 +584,14 @@ def explore_singular(problem: Problem, u0, lam0, *, max_curves: int = 64, delta:
             if ids:
                 dg.points[origin].explored[ray] = ids[-1]
             else:  # nothing could be traced from the ray's start
-                dg.points[origin].explored[ray] = -1
-                ex.failed += 1
+                ex.fail(dg.points[origin], ray, "no step could be taken from the ray's start: "
+                        + "; ".join(c["message"] for c in dg.meta["curves"][n_before:]))
                 log.warning("no branch left point %d along ray %d", origin, ray)
         if callback is not None:
             callback(dg, len(ex.queue))
     pending = sum(1 for p in dg.points for e in p.explored if e is None)
-    dg.meta.update({"n_curves": len(ex.curves), "pending": pending, "failed_rays": ex.failed,
+    dg.meta.update({"n_curves": len(ex.curves), "pending": pending, "failed_rays": len(ex.failures),
+                    "failures": ex.failures,
                     "budget_exhausted": bool(ex.queue) and len(ex.curves) >= max_curves,
                     "counters": dg.counters.as_dict()})
     return dg

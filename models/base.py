@@ -16,6 +16,7 @@ Adding a mechanism is a short subclass: set ``joint_names`` and
 from __future__ import annotations
 
 import abc
+import math
 import numbers
 
 import numpy as np
@@ -207,6 +208,59 @@ class Mechanism(abc.ABC):
         return Problem(residual, self.n, lam_name=path.lam_name, state_names=self.joint_names,
                        params={**self.params, **path.params}, name=residual.__name__,
                        periods=periods)
+
+    def lam_bounds(self, path):
+        """Bounds of the path parameter outside which the mechanism cannot be on ``path``.
+
+        Subclasses that know their reach return ``(lo, hi)`` (e.g. the 3-US:
+        ``|z| <= L`` on a vertical path); the default knows nothing and returns
+        ``None``.
+
+        Parameters
+        ----------
+        path : models.paths.Path
+
+        Returns
+        -------
+        (float, float) or None
+        """
+        return None
+
+    def default_lam_range(self, path, margin: float = math.sqrt(2.0)):
+        """The default window of the path parameter, scaled with the mechanism.
+
+        On a periodic path (``path.lam_period``) one period ``(0, period)``;
+        otherwise the bounds of :meth:`lam_bounds` widened about their middle by
+        the factor ``margin`` (so that the turning points at the reach lie
+        inside the window); ``None`` when the bounds are unknown.
+
+        Parameters
+        ----------
+        path : models.paths.Path
+        margin : float
+            Widening factor, >= 1 (default ``sqrt(2)``: for the 3-US of the
+            seed paper, R = 10 and alpha = 90 deg, the vertical window is
+            ``[-20, 20]`` around the reach ``|z| <= L = 10 sqrt(2)``).
+
+        Returns
+        -------
+        (float, float) or None
+
+        Examples
+        --------
+        >>> from flexkin.models import ThreeUS, vertical
+        >>> [round(x, 9) for x in ThreeUS(R=20.0).default_lam_range(vertical())]
+        [-40.0, 40.0]
+        """
+        margin = check_real("margin", margin, lower=1.0)
+        if path.lam_period is not None:
+            return (0.0, float(path.lam_period))
+        bounds = self.lam_bounds(path)
+        if bounds is None:
+            return None
+        lo, hi = (float(b) for b in bounds)
+        mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo) * margin
+        return (mid - half, mid + half)
 
     def joint_periods(self) -> tuple:
         """Period of each joint variable (``2 pi`` for revolute joints, ``None`` for

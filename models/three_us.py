@@ -85,7 +85,12 @@ class ThreeUS(Mechanism):
         finite, > 0. Only scales the mechanism.
     alpha : float
         Angle ``A_i O B_i`` of each leg (rad), finite, in the open interval
-        ``(0, 2*pi)``.
+        ``(0, 2*pi)``. ``alpha = pi`` (``L1 = 0``) is a degenerate design:
+        whenever ``t2i = 0`` the tip ``B_i`` lies on the axis of ``t1i``, so
+        ``t1i`` is free there; on the vertical path the planar configurations
+        at ``z = 0`` then lie on a 3-dimensional set of solutions (not on
+        crossing curves), the tangent rays there cannot be followed and
+        ``flexkin diagram`` stops with exit code 1 naming those points.
 
     Attributes
     ----------
@@ -144,6 +149,22 @@ class ThreeUS(Mechanism):
     def L(self) -> float:
         """Leg chord ``|A_i B_i| = 2 R sin(alpha/2)``; the screw motion reaches ``|z| <= L``."""
         return self._L
+
+    def lam_bounds(self, path):
+        """Reach of the centroid along the standard paths.
+
+        Each leg tip ``B_i`` lies at the chord distance ``L`` from its base
+        point ``A_i`` (on the base plane, at distance ``R`` from the axis), so
+        ``|z_G| <= max |z_Bi| <= L`` and the distance of ``G`` to the axis is at
+        most ``R + L``. Hence ``(-L, L)`` for a vertical path (``lam = z``; the
+        screw motion's folds are at ``z = +-L``), ``(-(R + L), R + L)`` for a
+        radial one (``lam = rho``), ``None`` for any other path.
+        """
+        if getattr(path, "name", None) == "vertical" and path.lam_name == "z":
+            return (-self._L, self._L)
+        if getattr(path, "name", None) == "radial" and path.lam_name == "rho":
+            return (-(self._R + self._L), self._R + self._L)
+        return None
 
     # --- geometry (generic scalars) --------------------------------------------------
     def _tip(self, t1, t2, i):

@@ -48,7 +48,9 @@ paths (the centroid G in cylindrical coordinates (rho, phi, z)):
   radial    lam = rho  fixed --phi (0), --z (required) default --lam0 0, --lam=0:20
 
 Write --lam=LO:HI with '=' when LO is negative; an empty end is unbounded; a
-'deg' suffix on HI applies to both ends (--lam=0:360deg).
+'deg' suffix on HI applies to both ends (--lam=0:360deg). The default z and rho
+ranges scale with the model (3-US: the reach |z| <= L, rho <= R + L, widened by
+sqrt 2; the values above are for R = 10, alpha = 90deg).
 
 start: --guess, corrected by Newton's method at LAM0; without it the model's
 default (3-US: the Appendix B screw motion rising from the planar
@@ -229,6 +231,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # --- trace ---------------------------------------------------------------------------
+def _default_range(mechanism, path, trace_range, diagram_range=None):
+    """The default window of the path parameter: the mechanism's own
+    (:meth:`models.Mechanism.default_lam_range`, scaled with it; for ``trace``
+    from the table's lower end upwards), else the path table's."""
+    fallback = trace_range if diagram_range is None else diagram_range
+    rng = mechanism.default_lam_range(path) if hasattr(mechanism, "default_lam_range") else None
+    if rng is None or path.lam_period is not None:
+        return fallback
+    if diagram_range is None:
+        rng = (max(rng[0], trace_range[0]), rng[1])
+    return rng
+
+
 def _setup(args):
     """Model, path, start and options from the parsed arguments (UsageError if bad)."""
     from ..continuation import ANMOptions
@@ -269,7 +284,8 @@ def _setup(args):
     lam_angle = lam_name in ANGLE_COORDS
     lam0 = info["lam0"] if args.lam0 is None else parse_number(args.lam0, "--lam0",
                                                                angle=lam_angle)
-    lam_range = info["range"] if args.lam_range is None else parse_range(
+    lam_range = _default_range(mechanism, path, info["range"], getattr(
+        args, "diagram_range", None)) if args.lam_range is None else parse_range(
         args.lam_range, "--lam", angle=lam_angle)
     if not lam_range[0] <= lam0 <= lam_range[1]:
         raise UsageError(f"--lam0 {lam0:g} is outside the range --lam="
@@ -406,6 +422,28 @@ def _plot(branch, spec, mechanism, path, file, shift: bool):
     fig.savefig(file, dpi=130)
 
 
+def _refuse_singular_curve(problem, u0, lam0, start) -> None:
+    """ComputationError when every solution near the start is singular (a curve of
+    singular points, e.g. the 3-US self-motion circle): a branch of ``R = 0`` cannot
+    be traced there by ``trace``, only by ``diagram`` (on the extended system)."""
+    from ..continuation import solve
+    from ..continuation.explore_singular import singular_along
+
+    try:
+        U0 = np.append(solve(problem, lam0, u0, tol=1e-12), float(lam0))
+    except NumericalError:
+        U0 = np.append(np.asarray(u0, dtype=float), float(lam0))
+    if not np.all(np.isfinite(U0)) or np.max(np.abs(problem.residual_U(U0))) > 1e-6:
+        return
+    if singular_along(problem, U0):
+        lam_name = problem.lam_name
+        raise ComputationError(
+            f"every solution near the start {lam_name} = {lam0:g} ({start}) is singular: "
+            f"rank [R_u R_{lam_name}] < n at the start and along the curve through it (a curve "
+            f"of singular points, an architectural singularity), so there is no regular branch "
+            f"to trace; 'flexkin diagram' traces such curves")
+
+
 def cmd_trace(args, argv) -> int:
     from ..continuation import continue_branch
     from ..errors import NumericalError
@@ -413,6 +451,7 @@ def cmd_trace(args, argv) -> int:
     spec, mechanism, path, lam0, options, u0, start = _setup(args)
     problem = mechanism.problem(path)
     lam_name = problem.lam_name
+    _refuse_singular_curve(problem, u0, lam0, start)
     bar, callback = _progress(args, lam_name)
     try:
         branch = continue_branch(problem, u0, lam0, args.direction, callback=callback,

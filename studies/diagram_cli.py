@@ -56,7 +56,9 @@ paths (the centroid G in cylindrical coordinates (rho, phi, z)):
   radial    lam = rho  fixed --phi (0), --z (required) default --lam0 0, --lam=-20:20
 
 Write --lam=LO:HI with '=' when LO is negative; a 'deg' suffix on HI applies to
-both ends.
+both ends. The default z and rho ranges scale with the model (3-US: the reach
+|z| <= L, rho <= R + L, widened by sqrt 2; the values above are for R = 10,
+alpha = 90deg).
 
 start: --guess, corrected by Newton's method at LAM0; without it the model's
 default: for the 3-US on the axis the Appendix B screw motion rising from the
@@ -133,8 +135,9 @@ def _diagram_setup(args):
     from .registry import MODELS
 
     a = argparse.Namespace(**vars(args))
-    if a.lam_range is None:
-        a.lam_range = DIAGRAM_RANGES[a.path]
+    if a.lam_range is None:  # the model's default window, else this table's (in _setup)
+        a.diagram_range = _cli.parse_range(DIAGRAM_RANGES[a.path], "--lam",
+                                           angle=PATHS[a.path]["lam"] in ANGLE_COORDS)
     if a.lam0 is None and a.path == "circle":
         a.lam0 = "30deg"  # not one of the crossings phi = k pi / 3 of the self-motion circle
     a.max_steps = args.max_steps
@@ -299,4 +302,11 @@ def cmd_diagram(args, argv) -> int:
     print(f"time      {elapsed:.2f} s (exploration {t_explore:.2f} s)")
     for file in files:
         print(f"wrote     {file}")
+    failures = dg.meta.get("failures") or []
+    if failures:  # the diagram is incomplete: say where and why, exit 1
+        where = sorted({(f["point"], f["lam"], f["kernel_dim"]) for f in failures})
+        raise ComputationError(
+            f"{len(failures)} tangent rays could not be followed, at "
+            + ", ".join(f"point {p} ({lam_name} = {lam:.6g}, kernel dim {k})" for p, lam, k in where)
+            + f": {failures[0]['reason']}; the diagram written is incomplete")
     return 0
