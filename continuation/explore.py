@@ -42,6 +42,16 @@ def _shifted(branch: Branch, first: Segment) -> Branch:
                   direction=branch.direction, message=branch.message, bifurcations=bifs)
 
 
+def _outside(opts: ANMOptions, U) -> bool:
+    """Whether ``U = (u, lam)`` lies outside the window ``lam_range`` or the ``box``."""
+    if opts.lam_range is not None and not opts.lam_range[0] <= U[-1] <= opts.lam_range[1]:
+        return True
+    if opts.box is not None:
+        u = U[:-1]
+        return bool(np.any(u < np.asarray(opts.box[0])) or np.any(u > np.asarray(opts.box[1])))
+    return False
+
+
 def _failure(P, ray: int, reason: str) -> dict:
     """The record of a ray that could not be followed (``meta["failures"]``)."""
     return {"point": P.id, "kind": P.kind, "lam": P.lam, "kernel_dim": P.kernel_dim, "ray": ray,
@@ -73,7 +83,8 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
         period does not cut the branches: they are followed until they close
         modulo the periods, so the diagram is the same for every such window,
         and the parameter of every point is reduced into the reference period
-        ``[lo, lo + period)`` (``[0, period)`` when unbounded;
+        ``[lo, lo + period)`` (of a wider window, the period that holds
+        ``lam0``; ``[0, period)`` when unbounded and ``0 <= lam0 < period``;
         :func:`~continuation.explore_singular.lam_window`). ``lam0`` must lie
         in the window.
     box : (lower, upper), optional
@@ -111,7 +122,9 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
         box, the step budget, ...: ``branch.termination`` says which; a branch
         closed on itself ends at its start). ``meta["bounds"]`` counts the
         branches stopped by each termination, ``meta["pending"]`` the rays
-        left unexplored when the budget ran out, ``meta["failed_rays"]`` the
+        left unexplored when the budget ran out (rays of a point on the window's
+        end that leave the window are marked ``-1`` and listed in the point's
+        ``info["rays_outside_window"]``), ``meta["failed_rays"]`` the
         number of rays along which no branch could be started and
         ``meta["failures"]`` one record for each (point id, kind, ``lam``,
         kernel dimension, ray index and the reason), ``meta["lam_period"]``
@@ -147,7 +160,7 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
                                 point_tol=point_tol, callback=callback, lam_range=lam_range,
                                 box=box, **kw)
     period = float(problem.periods[-1])
-    trace_range, ref = lam_window(opts.lam_range, period)
+    trace_range, ref = lam_window(opts.lam_range, period, float(lam0))
     if trace_range != opts.lam_range:
         opts = replace(opts, lam_range=trace_range)
     u0 = solve(problem, lam0, u0, tol=min(opts.tol, 1e-12))
@@ -174,6 +187,10 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
         if ray_idx is not None:
             if P.explored[ray_idx] is not None:
                 continue
+            if _outside(opts, P.U + delta * t):  # the ray leaves the window / box here
+                P.explored[ray_idx] = -1
+                P.info.setdefault("rays_outside_window", []).append(ray_idx)
+                continue
             U_s = None
             for d in (delta, delta / 10, delta / 100):
                 U_try, ok = start_on_ray(ws, P.U, t, d)
@@ -197,6 +214,10 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
         if not br.segments:  # never stored: a branch is at least one segment
             if ray_idx is not None:
                 P.explored[ray_idx] = -1
+                if br.termination in (Termination.LAM_RANGE, Termination.BOX):
+                    # the ray leaves the window (a point on its end): not a failure
+                    P.info.setdefault("rays_outside_window", []).append(ray_idx)
+                    continue
                 failures.append(_failure(P, ray_idx, f"no step could be taken from the ray's "
                                                      f"start: {br.message}"))
             bounds[br.termination.name] = bounds.get(br.termination.name, 0) + 1

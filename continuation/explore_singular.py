@@ -99,7 +99,7 @@ def singular_along(problem: Problem, U, *, h: float = 1e-2, rtol: float = 1e-6) 
     return True
 
 
-def lam_window(lam_range, period: float):
+def lam_window(lam_range, period: float, lam0: float | None = None):
     """How a window on the parameter is traced and reported.
 
     Parameters
@@ -108,6 +108,9 @@ def lam_window(lam_range, period: float):
         The user's window (``None``: unbounded; ends may be infinite).
     period : float
         Period of the parameter (``0``: not periodic).
+    lam0 : float, optional
+        The start's parameter: of a window wider than a period, the reference
+        period is the one (counted from the lower end) that contains it.
 
     Returns
     -------
@@ -118,17 +121,28 @@ def lam_window(lam_range, period: float):
     ref : float or None
         On a periodic parameter with such a window, the start of the reference
         period ``[ref, ref + period)`` into which the parameter of every point
-        is reduced: the lower end of the window, else ``upper - period``, else
-        0. ``None`` when points are not reduced.
+        is reduced: ``lo + k period`` (``lo`` the window's lower end; ``k = 0``,
+        or for a window wider than a period the period that holds ``lam0``),
+        else ``hi - (k + 1) period`` from a finite upper end ``hi``, else the
+        multiple of the period at or below ``lam0`` (0 without ``lam0``).
+        ``None`` when points are not reduced.
     """
     if lam_range is None:
         lo, hi = -math.inf, math.inf
     else:
         lo, hi = (float(x) for x in lam_range)
-    if period > 0 and hi - lo >= period * (1.0 - 1e-12):
-        ref = lo if math.isfinite(lo) else (hi - period if math.isfinite(hi) else 0.0)
-        return None, ref
-    return (None if lam_range is None else (lo, hi)), None
+    if not (period > 0 and hi - lo >= period * (1.0 - 1e-12)):
+        return (None if lam_range is None else (lo, hi)), None
+    x = 0.0 if lam0 is None else float(lam0)
+    if math.isfinite(lo):
+        k = max(math.floor((x - lo) / period), 0) if lam0 is not None else 0
+        if math.isfinite(hi):
+            k = min(k, max(math.floor((hi - lo) / period * (1.0 + 1e-12)) - 1, 0))
+        return None, lo + k * period
+    if math.isfinite(hi):
+        k = max(math.floor((hi - x) / period), 0) if lam0 is not None else 0
+        return None, hi - (k + 1) * period
+    return None, math.floor(x / period) * period
 
 
 def reduce_lam(U, ref, period: float, tol: float = 1e-9) -> np.ndarray:
@@ -544,7 +558,7 @@ def explore_singular(problem: Problem, u0, lam0, *, max_curves: int = 64, delta:
         if not lam_range[0] <= float(lam0) <= lam_range[1]:
             raise InputError(f"`lam0` = {float(lam0)!r} is outside `lam_range` = {lam_range!r}")
     period = float(problem.periods[-1])
-    trace_range, ref = lam_window(lam_range, period)
+    trace_range, ref = lam_window(lam_range, period, float(lam0))
     sol = solve_singular(problem, float(lam0), u0, presolve=20)
     if abs(sol.mu) > 1e-8:
         raise ConvergenceError(

@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from flexkin.continuation.explore import explore
-from flexkin.continuation.explore_singular import lam_window, reduce_lam
 from flexkin.continuation.branch import Termination
 from flexkin.models import ThreeUS, circle, vertical
 from flexkin.studies.registry import three_us_start
@@ -209,11 +208,17 @@ def test_regular_periodic_path_same_for_every_window():
 
 
 def test_lam_window_and_reduction():
+    from flexkin.continuation.explore_singular import lam_window, reduce_lam
     assert lam_window((0.0, 1.0), TWO_PI) == ((0.0, 1.0), None)
     assert lam_window((-np.pi, np.pi), TWO_PI) == (None, -np.pi)
     assert lam_window(None, TWO_PI) == (None, 0.0)
     assert lam_window((-np.inf, 1.0), TWO_PI) == (None, 1.0 - TWO_PI)
     assert lam_window((-5.0, 5.0), 0.0) == ((-5.0, 5.0), None)
+    # a window wider than a period: the period that holds the start
+    assert lam_window((-4 * np.pi, 4 * np.pi), TWO_PI, np.pi / 6) == (None, pytest.approx(0.0))
+    assert lam_window((0.0, TWO_PI), TWO_PI, TWO_PI) == (None, 0.0)  # lam0 on the upper end
+    assert lam_window(None, TWO_PI, -1.0) == (None, -TWO_PI)
+    assert lam_window((-np.inf, 1.0), TWO_PI, -20.0)[1] == pytest.approx(1.0 - 4 * TWO_PI)
     U = reduce_lam([1.0, 7.5], -np.pi, TWO_PI)
     assert U[-1] == pytest.approx(7.5 - TWO_PI) and U[0] == 1.0
     # a point on the upper end of the window is listed at its lower end
@@ -226,3 +231,38 @@ def test_explore_rejects_lam0_outside_the_window(problem):
         explore(problem, M.gyration(0.3, (1, 1, 1)), 0.3, lam_range=(1.0, 2.0))
     with pytest.raises(InputError, match="lam0"):
         explore(M.problem(vertical()), np.zeros(6), 5.0, lam_range=(-1.0, 1.0))
+
+
+def test_bifurcation_points_on_the_window_end_regular_path():
+    """Vertical path, window [0, 20]: the two kernel-6 points at z = 0 lie on its end. Both
+    are found, the rays into the window followed, those leaving it marked (not failures)."""
+    from flexkin.models import screw_motion_branches, screw_motion_state
+    p = M.problem(vertical())
+    t1, t2 = screw_motion_branches(5.0)["plus_zero"]
+    dg = explore(p, screw_motion_state(t1, t2), 5.0, lam_range=(0.0, 20.0))
+    bps = dg.bifurcation_points
+    assert len(bps) == 2 and all(abs(P.lam) < 1e-9 for P in bps)
+    assert dg.meta["failed_rays"] == 0 and dg.meta["pending"] == 0
+    for P in bps:
+        up = [j for j, r in enumerate(P.rays) if r[-1] > 1e-9]
+        out = sorted(P.info.get("rays_outside_window", []))
+        assert out == [j for j, r in enumerate(P.rays) if r[-1] < -1e-9]
+        assert all(P.explored[j] >= 0 for j in up) and len(up) == 8
+    for b in dg.branches:
+        lam = b.sample(50)[1][:, -1]
+        assert lam.min() >= -1e-9 and lam.max() <= 20.0 + 1e-9
+
+
+def test_singular_graph_survives_a_json_round_trip(windowed, tmp_path):
+    from flexkin.continuation.diagram import Diagram
+    rng, dg = windowed
+    f = tmp_path / "d.json"
+    dg.save(f)
+    back = Diagram.load(f)
+    assert [(b.start, b.end, b.kind) for b in back.branches] == \
+        [(b.start, b.end, b.kind) for b in dg.branches]
+    for a, b in zip(dg.branches, back.branches):
+        s = np.linspace(0.0, a.branch.length, 7)
+        np.testing.assert_array_equal(a.states(s), b.states(s))
+    assert back.meta["lam_period"] == pytest.approx(TWO_PI)
+    np.testing.assert_array_equal(back.periods, dg.periods)
