@@ -119,5 +119,6 @@ def test_circle_self_motion(tmp_path):
     dg = Diagram.load(out / "diagram.json")
     assert any(b.kind == "singular" for b in dg.branches)
     # started on the sinusoidal curve, the self-motion t1i = pi/2 is found by switching
-    assert any(np.max(np.abs(np.cos(b.sample(20)[1][:, 0:6:2]))) <= 1e-8
+    # (sampled inside the segments: at the CLI's eps = 1e-6 the series is accurate to ~1e-6)
+    assert any(np.max(np.abs(np.cos(b.sample(20)[1][:, 0:6:2]))) <= 2e-6
                for b in dg.branches if b.kind == "singular")
