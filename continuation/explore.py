@@ -170,12 +170,21 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
         "lam_range": lam_range, "trace_range": trace_range, "delta": delta,
         "lam_period": period if period > 0 else None, "lam_reference": ref})
     start = dg.add_point("start", reduce_lam(U0, ref, period, point_tol))
-    t0 = initial_tangent(problem, U0, 1)
     ws = _Workspace(problem, opts.order)
     _, J0 = problem.jacobian_U(U0)
     scale = float(np.linalg.norm(J0, 2))
-
-    jobs = deque([(start.id, None, t0), (start.id, None, -t0)])
+    an0 = analyze_point(problem, U0, scale=scale)
+    if an0.kernel_dim >= 2:  # the start is a bifurcation point: leave it along its rays
+        dirs = bifurcation_tangents(problem, an0, seed=seed)
+        Q = dg.add_point(an0.kind, start.U, kernel_dim=an0.kernel_dim, rays=dirs.rays,
+                         explored=[None] * len(dirs.rays),
+                         info={"singular_values": an0.singular_values.tolist(),
+                               "degenerate_abe": dirs.degenerate, "detected_by": "start point"})
+        start.info["bifurcation_point"] = Q.id
+        jobs = deque((Q.id, j, r) for j, r in enumerate(dirs.rays))
+    else:
+        t0 = initial_tangent(problem, U0, 1)
+        jobs = deque([(start.id, None, t0), (start.id, None, -t0)])
     bounds: dict[str, int] = {}
     messages: list[str] = []  # why branches that did not end at a bifurcation point stopped
     failures: list[dict] = []  # rays along which no branch could be started, and why

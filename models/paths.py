@@ -84,8 +84,10 @@ class Path:
     params : dict
         The fixed parameters of the path, for the record (copied).
     lam_period : float or None
-        Period of the path in ``lam`` (``2 pi`` for a full circle), so that
-        points and closed branches are recognised modulo it.
+        Period of the path in ``lam`` (``2 pi`` for a full circle; ``None``:
+        not periodic), so that points and closed branches are recognised
+        modulo it, the diagram does not depend on a window covering a period
+        and its points are reported in one period.
 
     Notes
     -----
@@ -178,7 +180,7 @@ class Path:
     # --- user paths ----------------------------------------------------------------
     @classmethod
     def from_function(cls, func, name: str = "custom", lam_name: str = "lam",
-                      params: dict | None = None) -> "Path":
+                      params: dict | None = None, lam_period: float | None = None) -> "Path":
         """A path from any user function ``lam -> (x, y, z)``.
 
         Parameters
@@ -191,6 +193,11 @@ class Path:
             Name of the continuation parameter.
         params : dict, optional
             Fixed parameters to record with the problem.
+        lam_period : float, optional
+            Period of the path in ``lam`` (``func(lam + lam_period) = func(lam)``),
+            for a closed path: the diagram then does not depend on the window
+            as long as it covers a period (see :func:`continuation.explore`).
+            Checked at a few parameter values.
 
         Returns
         -------
@@ -204,7 +211,15 @@ class Path:
         >>> helix.point(0.0)[2]
         0.0
         """
-        return cls(name=name, lam_name=lam_name, func=func, params=dict(params or {}))
+        path = cls(name=name, lam_name=lam_name, func=func, params=dict(params or {}),
+                   lam_period=lam_period)
+        if path.lam_period is not None:
+            lam = np.array([0.0, 0.37, 1.9, -2.6])
+            a, b = path.sample(lam), path.sample(lam + path.lam_period)
+            if not np.allclose(a, b, rtol=1e-9, atol=1e-9 * max(1.0, float(np.max(np.abs(a))))):
+                raise InputError(f"`lam_period` = {path.lam_period!r} is not a period of the path "
+                                 f"{name!r}: func(lam + lam_period) != func(lam)")
+        return path
 
 
 # --- constructors -----------------------------------------------------------------

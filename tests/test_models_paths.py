@@ -177,3 +177,20 @@ def test_numpy_scalars_accepted_and_stored_as_float():
     assert p.params == {"rho": 2.0, "z": 3.0}
     assert all(type(v) is float for v in p.params.values())
     assert vertical(0, 0).params == {"rho": 0.0, "phi": 0.0}
+
+
+def test_paths_declare_their_period():
+    """The circle's parameter is an angle (period 2 pi); lines are not periodic; a user
+    path may declare a period, which is checked."""
+    assert circle(5.0, 1.0).lam_period == pytest.approx(2 * np.pi)
+    assert vertical().lam_period is None and radial(0.0, 1.0).lam_period is None
+    ellipse = Path.from_function(lambda t: (3 * np.cos(t), 2 * np.sin(t), 0.0), name="ellipse",
+                                 lam_name="t", lam_period=2 * np.pi)
+    assert ellipse.lam_period == pytest.approx(2 * np.pi)
+    with pytest.raises(ValueError, match="not a period"):
+        Path.from_function(lambda t: (3 * np.cos(t), 2 * np.sin(t), 0.0), lam_period=np.pi)
+    with pytest.raises(ValueError, match="lam_period"):
+        Path.from_function(lambda t: (t, 0.0, 0.0), lam_period=-1.0)
+    # the period reaches the problem (its last entry is the parameter's)
+    from flexkin.models import ThreeUS
+    assert ThreeUS().problem(ellipse).periods[-1] == pytest.approx(2 * np.pi)

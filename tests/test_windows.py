@@ -266,3 +266,18 @@ def test_singular_graph_survives_a_json_round_trip(windowed, tmp_path):
         np.testing.assert_array_equal(a.states(s), b.states(s))
     assert back.meta["lam_period"] == pytest.approx(TWO_PI)
     np.testing.assert_array_equal(back.periods, dg.periods)
+
+
+def test_start_on_an_isolated_bifurcation_point_is_a_regular_diagram():
+    """The planar configuration (z = 0) is a bifurcation point, not a curve of singular
+    points: the regular diagram is built from it along its tangent rays (it was sent to
+    the singular-curve explorer, singular at one point only)."""
+    p = M.problem(vertical())
+    dg = explore(p, np.zeros(6), 0.0, lam_range=(-20.0, 20.0))
+    assert not dg.meta.get("singular_curves")
+    assert len(dg.bifurcation_points) == 2 and len(dg.branches) == 16
+    L = 10 * np.sqrt(2)
+    folds = np.array([f.lam for f in dg.folds])
+    assert len(folds) == 16 and np.max(np.abs(np.abs(folds) - L)) < 1e-8
+    assert dg.points[0].kind == "start" and dg.points[0].info["bifurcation_point"] == 1
+    assert dg.meta["failed_rays"] == 0 and dg.meta["pending"] == 0
