@@ -278,3 +278,32 @@ def test_three_us_other_branch_from_a_random_guess(mech, three_us):
     assert df["mu"].abs().max() <= 1e-10 and df["cond_ext"].max() < 1e3
     cr = [c["lam"] for c in curve.crossings()]
     assert np.allclose(np.sort(cr), np.arange(1, 7) * np.pi / 3, atol=1e-8)
+
+
+def test_box_stops_the_singular_curve():
+    """``box`` bounds the state u of the original problem (it was passed on with the
+    original size to the extended system and rejected)."""
+    p = Problem(axis_toy, 2)
+    curve = continue_singular(p, [0.0, 0.0], 0.0, box=([-np.inf, -np.inf], [np.inf, 0.5]),
+                              lam_range=(-1.0, 1.0))
+    assert curve.termination is Termination.BOX
+    end = curve.end
+    assert abs(end[1] - 0.5) < 1e-12 and abs(end[0] - np.sin(0.5)) < 1e-10
+    with pytest.raises(ValueError, match="box"):
+        continue_singular(p, [0.0, 0.0], 0.0, box=([0.0], [1.0]))
+
+
+def test_explore_singular_toy_graph_in_a_window():
+    """One open curve of double roots: traced both ways from the start, two branches from
+    the start to the window's ends (end None, LAM_RANGE), exact to the series accuracy."""
+    from flexkin.continuation.explore_singular import explore_singular
+    p = Problem(axis_toy, 2)
+    dg = explore_singular(p, [0.3, 0.3], 0.3, lam_range=(-1.0, 1.0))
+    assert len(dg.branches) == 2 and not dg.bifurcation_points
+    ends = sorted(float(b.states(b.branch.length)[-1]) for b in dg.branches)
+    assert ends == pytest.approx([-1.0, 1.0], abs=1e-12)
+    for b in dg.branches:
+        assert (b.start, b.end) == (0, None)
+        assert b.branch.termination is Termination.LAM_RANGE
+        s, U = b.sample(30)
+        assert np.max(np.abs(U[:, 0] - np.sin(U[:, -1]))) < 1e-6

@@ -112,3 +112,14 @@ def test_degenerate_alpha_pi_fails_with_the_reason(tmp_path):
         u = np.zeros(6)
         u[0::2] = rng.uniform(-math.pi, math.pi, 3)
         assert np.max(np.abs(p.residual(u, 0.0))) < 1e-12
+
+
+def test_circle_bad_guess_fails_cleanly_before_writing(tmp_path):
+    """--guess 0,0,0,0,0,0 is no solution on the circle (10, 10): one error line, exit 1,
+    nothing written (it ended in 'ValueError: the branch has no segments' after writing
+    half the outputs)."""
+    out = tmp_path / "g"
+    rc, _, err = run(["diagram", "--path", "circle", "--rho", "10", "--z", "10", "--guess",
+                      "0,0,0,0,0,0", "--no-png", "-q", "--out", str(out)])
+    assert rc == 1 and "Traceback" not in err and "failed" in err
+    assert not (out / "diagram.json").exists()
