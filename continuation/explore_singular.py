@@ -394,26 +394,27 @@ class _Explorer:
         L = curve.length
         new_points = []
         nodes = []
+        near = 20.0 * self.delta
+        cut, exit_term = L, None
+        if not curve.closed and self.window is not None and L > 0.0:
+            # the curve is traced a little beyond the window (so that a crossing on
+            # its end is bracketed and located); it is cut where it first leaves it
+            s_exit = _first_exit(curve, *self.window)
+            if s_exit is not None:
+                cut, exit_term = s_exit, Termination.LAM_RANGE
         for x in curve.crossings(per_segment=4):
+            if x["s"] > cut + near:
+                continue
+            if self.window is not None and not (self.window[0] - self.point_tol <= x["lam"]
+                                                <= self.window[1] + self.point_tol):
+                continue
             P, new = self.crossing_point(x, curve)
             if new:
                 new_points.append(P)
-            nodes.append((float(x["s"]), P.id))
-        near = 20.0 * self.delta
+            nodes.append((min(float(x["s"]), cut), P.id))
         end_node = None
-        if not curve.closed and L > 0.0 and curve.termination is Termination.LAM_RANGE and (
-                not nodes or nodes[-1][0] < L - near):
-            # a crossing exactly on the window's end: the test function does not
-            # change sign before the curve stops there
-            piece, _, seg = curve.segments[-1]
-            U_end = curve.branches[piece].problem.project(
-                seg.end if seg.end is not None else seg(seg.a_max))
-            ka = kernel_analysis(self.problem, U_end)
-            if self.problem.n >= 2 and ka.sv_u[-2] <= 1e-6 * ka.sv[0]:
-                P, new = self.crossing_point({"U": U_end, "s": L}, curve)
-                if new:
-                    new_points.append(P)
-                end_node = P.id
+        if nodes and cut - nodes[-1][0] <= 1e-9 * max(1.0, L) and not curve.closed:
+            end_node = nodes.pop()[1]  # a crossing on the window's end ends the curve
         if curve.closed:
             if from_start:
                 nodes = [(0.0, origin)] + nodes + [(L, origin)]
@@ -428,7 +429,7 @@ class _Explorer:
         else:
             head = [] if (not from_start and nodes and nodes[0][1] == origin
                           and nodes[0][0] <= near) else [(0.0, origin)]
-            nodes = head + nodes + [(L, end_node)]
+            nodes = head + nodes + [(cut, end_node)]
             arcs = [(nodes[i], nodes[i + 1]) for i in range(len(nodes) - 1)]
             seam = None
         pieces = []
@@ -455,7 +456,9 @@ class _Explorer:
             length = segs[-1].s1
             if ia is not None and ia == ib and length <= near and not (curve.closed and len(pieces) == 1):
                 continue  # a stub across the crossing the curve was started from
-            if ib is None or (ib == end_node and sb >= L):
+            if exit_term is not None and sb >= cut and ib is None:
+                term, msg = exit_term, exit_term.value
+            elif ib is None:
                 term, msg = curve.termination, curve.message
             elif ib == self.start_id and curve.closed:
                 term, msg = Termination.CLOSED, curve.message
@@ -476,6 +479,36 @@ class _Explorer:
         for P in new_points:
             self.queue_rays(P)
         return ids
+
+
+def _first_exit(curve, lo: float, hi: float):
+    """Global arc-length where the curve's parameter first leaves ``[lo, hi]`` (``None``
+    if it stays inside), located by bisection on the segment polynomial."""
+    for piece, g0, seg in curve.segments:
+        c = seg.coeffs[:, -1]
+        a = np.linspace(0.0, seg.a_max, 4 * seg.order + 1)
+        lam = np.polynomial.polynomial.polyval(a, c)
+        out = (lam < lo) | (lam > hi)
+        if not out.any():
+            continue
+        j = int(np.argmax(out))
+        if j == 0:
+            return g0
+        bound = lo if lam[j] < lo else hi
+        f = lambda x: float(np.polynomial.polynomial.polyval(x, c)) - bound  # noqa: E731
+        a0, a1 = float(a[j - 1]), float(a[j])
+        f0 = f(a0)
+        for _ in range(200):
+            mid = 0.5 * (a0 + a1)
+            fm = f(mid)
+            if fm == 0.0 or a1 - a0 <= 1e-15 * max(1.0, a1):
+                break
+            if (fm > 0) == (f0 > 0):
+                a0, f0 = mid, fm
+            else:
+                a1 = mid
+        return g0 + 0.5 * (a0 + a1)
+    return None
 
 
 def _on_curves(curves, U, tol, wrap, samples=None):
@@ -542,7 +575,9 @@ def explore_singular(problem: Problem, u0, lam0, *, max_curves: int = 64, delta:
         ``meta["lam_reference"]`` say how the parameter of the points was
         reduced (``diagram.periods`` holds the period of every unknown);
         ``meta["failed_rays"]`` counts the rays of crossings along which no
-        curve could be started, ``meta["failures"]`` says why for each.
+        curve could be started, ``meta["failures"]`` says why for each;
+        ``meta["bounds"]`` counts the branches that end at no point
+        (``end = None``) by termination (``LAM_RANGE``, ``BOX``, ...).
 
     Raises
     ------
@@ -572,8 +607,13 @@ def explore_singular(problem: Problem, u0, lam0, *, max_curves: int = 64, delta:
         "lam_period": period if period > 0 else None, "lam_reference": ref, "box": box})
     start = dg.add_point("start", reduce_lam(sol.U, ref, period, point_tol),
                          info={"singular": True, "mu": sol.mu})
+    traced = trace_range
+    if trace_range is not None:  # a margin beyond the window's ends (see add_curve)
+        lo, hi = trace_range
+        m = max(50.0 * delta, 1e-3 * (hi - lo)) if math.isfinite(hi - lo) else 50.0 * delta
+        traced = (lo - m, hi + m)
     kw = dict(order=order, eps=eps, tol=tol, max_steps=max_steps, correct_start=False,
-              lam_range=trace_range, box=box, **options)
+              lam_range=traced, box=box, **options)
     ex = _Explorer(problem, dg, start.id, delta, point_tol, ref, period, trace_range, kw)
     ex.queue.append((sol.U.copy(), start.id, None))
     while ex.queue and len(ex.curves) < max_curves:
@@ -604,7 +644,11 @@ def explore_singular(problem: Problem, u0, lam0, *, max_curves: int = 64, delta:
         if callback is not None:
             callback(dg, len(ex.queue))
     pending = sum(1 for p in dg.points for e in p.explored if e is None)
-    dg.meta.update({"n_curves": len(ex.curves), "pending": pending, "failed_rays": len(ex.failures),
+    bounds: dict[str, int] = {}
+    for b in dg.branches:  # why the branches that end at no point stopped
+        if b.end is None:
+            bounds[b.branch.termination.name] = bounds.get(b.branch.termination.name, 0) + 1
+    dg.meta.update({"bounds": bounds, "n_curves": len(ex.curves), "pending": pending, "failed_rays": len(ex.failures),
                     "failures": ex.failures,
                     "budget_exhausted": bool(ex.queue) and len(ex.curves) >= max_curves,
                     "counters": dg.counters.as_dict()})

@@ -181,6 +181,18 @@ def test_short_window_explores_both_directions_and_its_ends(problem):
     assert lams.min() <= 1e-9 or any(dg.points[b.end].lam <= 1e-9 for b in dg.branches
                                      if b.start == 0 and b.end is not None)
     assert dg.meta["failed_rays"] == 0 and dg.meta["pending"] == 0
+    # every curve reaching an end of [0, pi] ends there on a crossing (phi = 0 or pi)
+    assert all(b.end is not None for b in dg.branches) and dg.meta["bounds"] == {}
+    # in [0.2, 2.5] the curves end inside no crossing: open ends, counted in meta
+    dg = explore(problem, M.gyration(0.3, (1, 1, 1)), 0.3, lam_range=(0.2, 2.5))
+    assert len(dg.bifurcation_points) == 4  # phi = pi/3, 2 pi/3 on the curves reachable
+    n_open = sum(b.end is None for b in dg.branches)
+    assert n_open > 0 and dg.meta["bounds"] == {"LAM_RANGE": n_open}
+    for b in dg.branches:
+        if b.end is None:
+            assert b.branch.termination is Termination.LAM_RANGE
+            lam_end = b.states(b.branch.length)[-1]
+            assert min(abs(lam_end - 0.2), abs(lam_end - 2.5)) < 1e-12
 
 
 def test_box_is_honoured_on_the_singular_path(problem):
