@@ -24,8 +24,12 @@ one period, the window does not bound the tracing: every curve is followed
 until it closes modulo the periods, so the diagram is the same for every such
 window. The parameter of every point is reported in the window's reference
 period ``[lo, lo + period)`` (``[0, period)`` for an unbounded window), see
-:func:`lam_window`. A window shorter than a period bounds the curves, each
-traced in both directions from its start.
+:func:`lam_window`. A window shorter than a period (or any window on a
+parameter that is not periodic) bounds the curves, each traced in both
+directions from its start, a little beyond the window's ends and cut where it
+first leaves the window, so that a crossing lying exactly on an end is
+bracketed and located like any other; the rays of such a point that leave the
+window are marked ``-1`` and listed in its ``info["rays_outside_window"]``.
 """
 
 from __future__ import annotations

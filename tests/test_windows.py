@@ -161,10 +161,11 @@ def test_crossings_classified_by_computation(problem, windowed):
         assert "corank_u" not in P.info
 
 
-def test_short_window_explores_both_directions_and_its_ends(problem):
+@pytest.mark.parametrize("phi0", [0.3, np.pi / 6])
+def test_short_window_explores_both_directions_and_its_ends(problem, phi0):
     """A window shorter than a period bounds the curves, each traced both ways from its
     start; crossings exactly on the window's ends (phi = 0 and pi) are found."""
-    dg = explore(problem, M.gyration(0.3, (1, 1, 1)), 0.3, lam_range=(0.0, np.pi))
+    dg = explore(problem, M.gyration(phi0, (1, 1, 1)), phi0, lam_range=(0.0, np.pi))
     ref = closed_form_crossings([0.0, np.pi / 3, 2 * np.pi / 3, np.pi])
     assert len(ref) == 16
     assert len(dg.bifurcation_points) == 16
@@ -176,10 +177,10 @@ def test_short_window_explores_both_directions_and_its_ends(problem):
         assert b.start is not None
         if b.end is None:
             assert b.branch.termination is Termination.LAM_RANGE
-    # the start curve covers the whole window: from the start down to 0 and up to pi
-    lams = np.concatenate([b.sample(50)[1][:, -1] for b in dg.branches if 0 in (b.start,)])
-    assert lams.min() <= 1e-9 or any(dg.points[b.end].lam <= 1e-9 for b in dg.branches
-                                     if b.start == 0 and b.end is not None)
+    # both directions from the start: one branch down to the crossing at phi = 0, one up
+    # to the next crossing at pi / 3
+    ends = sorted(dg.points[b.end].lam for b in dg.branches if b.start == 0)
+    assert ends == pytest.approx([0.0, np.pi / 3], abs=1e-10)
     assert dg.meta["failed_rays"] == 0 and dg.meta["pending"] == 0
     # every curve reaching an end of [0, pi] ends there on a crossing (phi = 0 or pi)
     assert all(b.end is not None for b in dg.branches) and dg.meta["bounds"] == {}
