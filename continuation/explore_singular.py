@@ -225,8 +225,9 @@ def _projected_tangent(seg: Segment, a: float, cols) -> np.ndarray:
     return d / np.linalg.norm(d)
 
 
-def _classify_crossing(problem: Problem, U, curve, s) -> tuple[str, dict, int]:
-    """Kind, info and kernel dimension of a crossing located on ``curve`` at ``s``.
+def _classify_crossing(problem: Problem, U, curve, s):
+    """Kind, info and :class:`~continuation.bifurcation.PointAnalysis` (of the
+    original system) of a crossing located on ``curve`` at ``s``.
 
     In the original system: the kernel dimension of ``[R_u R_lam]`` and the
     corank of ``R_u`` (analysis at the located point); in the extended system
@@ -252,7 +253,7 @@ def _classify_crossing(problem: Problem, U, curve, s) -> tuple[str, dict, int]:
                      "classification": ane.kind if ane.kernel_dim >= 2 else "regular point",
                      "sv_min": ane.singular_values[-2:].tolist()},
     }
-    return kind, info, an.kernel_dim
+    return kind, info, an
 
 
 def _match_rays(dg: Diagram, arc, cols, ray_cos: float = 0.9) -> None:
@@ -275,7 +276,7 @@ def _match_rays(dg: Diagram, arc, cols, ray_cos: float = 0.9) -> None:
 class _Explorer:
     """State of one :func:`explore_singular` run."""
 
-    def __init__(self, problem, dg, start_id, delta, point_tol, ref, period, window, kw):
+    def __init__(self, problem, dg, start_id, delta, point_tol, ref, period, window):
         self.problem = problem
         self.dg = dg
         self.start_id = start_id
@@ -284,7 +285,6 @@ class _Explorer:
         self.ref = ref
         self.period = period
         self.window = window
-        self.kw = kw
         self.curves = []
         self.samples: dict = {}
         self.queue = deque()
@@ -300,9 +300,8 @@ class _Explorer:
         P = dg.find_point(U, self.point_tol, kinds=None)
         if P is not None and P.kind != "start":
             return P, False
-        kind, info, kdim = _classify_crossing(self.problem, x["U"], curve, x["s"])
-        P = dg.add_point(kind, U, kernel_dim=kdim, info=info)
-        an = analyze_point(self.problem, P.U, rtol=1e-7)
+        kind, info, an = _classify_crossing(self.problem, x["U"], curve, x["s"])
+        P = dg.add_point(kind, U, kernel_dim=an.kernel_dim, info=info)
         dirs = bifurcation_tangents(self.problem, an)
         P.rays = dirs.rays
         P.explored = [None] * len(dirs.rays)
@@ -618,7 +617,7 @@ def explore_singular(problem: Problem, u0, lam0, *, max_curves: int = 64, delta:
         traced = (lo - m, hi + m)
     kw = dict(order=order, eps=eps, tol=tol, max_steps=max_steps, correct_start=False,
               lam_range=traced, box=box, **options)
-    ex = _Explorer(problem, dg, start.id, delta, point_tol, ref, period, trace_range, kw)
+    ex = _Explorer(problem, dg, start.id, delta, point_tol, ref, period, trace_range)
     ex.queue.append((sol.U.copy(), start.id, None))
     while ex.queue and len(ex.curves) < max_curves:
         U, origin, ray = ex.queue.popleft()
