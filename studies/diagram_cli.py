@@ -268,7 +268,7 @@ def cmd_diagram(args, argv) -> int:
     kinds = {}
     for p in dg.points:
         kinds.setdefault(p.kind, []).append(p.lam)
-    order = ["start", "simple bifurcation", "multiple bifurcation"]
+    order = ["start", "simple bifurcation", "multiple bifurcation", "crossing of singular curves"]
     kinds_sorted = sorted(kinds, key=lambda k: (order.index(k) if k in order else len(order), k))
     n_by_kind = {}
     for b in dg.branches:
@@ -282,7 +282,7 @@ def cmd_diagram(args, argv) -> int:
           + f"), {len(dg.points)} points")
     for i, k in enumerate(kinds_sorted):
         extra = ""
-        if k.endswith("bifurcation"):
+        if k.endswith("bifurcation") or k == "crossing of singular curves":
             pts = [p for p in dg.points if p.kind == k]
             extra = "; kernel dim " + ", ".join(sorted({str(p.kernel_dim) for p in pts})) + \
                     ", tangent rays " + ", ".join(str(len(p.rays)) for p in pts)
