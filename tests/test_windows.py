@@ -294,3 +294,22 @@ def test_start_on_an_isolated_bifurcation_point_is_a_regular_diagram():
     assert len(folds) == 16 and np.max(np.abs(np.abs(folds) - L)) < 1e-8
     assert dg.points[0].kind == "start" and dg.points[0].info["bifurcation_point"] == 1
     assert dg.meta["failed_rays"] == 0 and dg.meta["pending"] == 0
+
+
+def test_cut_segments_evaluate_as_the_original():
+    """Cutting a segment re-expands its polynomial at the cut (Ruffini-Horner shift):
+    the part evaluates as the original on its range, to rounding."""
+    from flexkin.continuation.branch import Segment
+    from flexkin.continuation.explore_singular import _segment_part, _taylor_shift
+    rng = np.random.default_rng(3)
+    c = rng.standard_normal((21, 3)) / 2.0 ** np.arange(21)[:, None]  # radius ~2
+    seg = Segment(c, 1.5, 0.0, end=None)
+    q = _taylor_shift(c, 0.4)
+    x = np.linspace(0.0, 1.1, 23)
+    ref = np.array([[np.polynomial.polynomial.polyval(0.4 + t, c[:, j]) for j in range(3)]
+                    for t in x])
+    np.testing.assert_allclose(Segment(q, 1.1, 0.0)(x), ref, rtol=0, atol=1e-13)
+    part = _segment_part(seg, 0.4, 1.2, s0=2.0, shift=np.array([0.0, 1.0, 0.0]))
+    assert part.a_max == pytest.approx(0.8) and part.s0 == 2.0 and part.end is None
+    y = np.linspace(0.0, 0.8, 9)
+    np.testing.assert_allclose(part(y), seg(0.4 + y) + [0.0, 1.0, 0.0], rtol=0, atol=1e-13)
