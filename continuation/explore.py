@@ -75,7 +75,10 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
     ----------
     problem : Problem
     u0, lam0
-        Start point (corrected by Newton's method).
+        Start point (corrected by Newton's method). A start on a bifurcation
+        point (``[R_u R_lam]`` rank-deficient there only) is left along its
+        tangent rays: the diagram then has that point beside the start
+        (``points[0].info["bifurcation_point"]`` is its id).
     lam_range : (float, float), optional
         Window on the parameter: branches stop at its ends (reported in
         ``meta["bounds"]``). On a periodic parameter (``problem.periods[-1] > 0``,
