@@ -640,6 +640,11 @@ def explore_singular(problem: Problem, u0, lam0, *, max_curves: int = 64, delta:
             ids = [i for c in dg.meta["curves"][n_before:] for i in c["branches"]]
             if ids:
                 dg.points[origin].explored[ray] = ids[-1]
+            elif all(c["termination"] in ("LAM_RANGE", "BOX")
+                     for c in dg.meta["curves"][n_before:]):
+                # the ray leaves the window or the box right away: not a failure
+                dg.points[origin].explored[ray] = -1
+                dg.points[origin].info.setdefault("rays_outside_window", []).append(ray)
             else:  # nothing could be traced from the ray's start
                 ex.fail(dg.points[origin], ray, "no step could be taken from the ray's start: "
                         + "; ".join(c["message"] for c in dg.meta["curves"][n_before:]))

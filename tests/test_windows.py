@@ -203,6 +203,11 @@ def test_box_is_honoured_on_the_singular_path(problem):
     t11 = np.concatenate([b.sample(80)[1][:, 0] for b in dg.branches])
     assert t11.max() <= 2.5 + 1e-9
     assert any(b.branch.termination is Termination.BOX for b in dg.branches)
+    n_open = sum(b.end is None for b in dg.branches)
+    assert dg.meta["bounds"] == {"BOX": n_open} and dg.meta["failed_rays"] == 0
+    for b in dg.branches:
+        if b.end is None:  # stopped on the box face
+            assert abs(b.states(b.branch.length)[0] - 2.5) < 1e-12
 
 
 def test_regular_periodic_path_same_for_every_window():
