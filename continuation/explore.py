@@ -14,7 +14,8 @@ from .bifurcation import analyze_point, bifurcation_tangents, start_on_ray
 from .branch import Branch, Segment, SpecialPoint, Termination
 from .diagram import Diagram
 from .errors import ConvergenceError, SingularJacobianError
-from .explore_singular import explore_singular, is_singular_start
+from .explore_singular import (explore_singular, is_singular_start, lam_window, reduce_lam,
+                               singular_along)
 from .problem import Problem, solve
 from ..errors import InputError, InputTypeError
 
@@ -41,6 +42,22 @@ def _shifted(branch: Branch, first: Segment) -> Branch:
                   direction=branch.direction, message=branch.message, bifurcations=bifs)
 
 
+def _outside(opts: ANMOptions, U) -> bool:
+    """Whether ``U = (u, lam)`` lies outside the window ``lam_range`` or the ``box``."""
+    if opts.lam_range is not None and not opts.lam_range[0] <= U[-1] <= opts.lam_range[1]:
+        return True
+    if opts.box is not None:
+        u = U[:-1]
+        return bool(np.any(u < np.asarray(opts.box[0])) or np.any(u > np.asarray(opts.box[1])))
+    return False
+
+
+def _failure(P, ray: int, reason: str) -> dict:
+    """The record of a ray that could not be followed (``meta["failures"]``)."""
+    return {"point": P.id, "kind": P.kind, "lam": P.lam, "kernel_dim": P.kernel_dim, "ray": ray,
+            "degenerate_abe": bool(P.info.get("degenerate_abe", False)), "reason": reason}
+
+
 def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branches: int = 200,
             delta: float = 1e-3, point_tol: float = 1e-6, ray_cos: float = 0.98,
             callback=None, seed: int = 0, singular="auto", **anm_options) -> Diagram:
@@ -58,11 +75,23 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
     ----------
     problem : Problem
     u0, lam0
-        Start point (corrected by Newton's method).
+        Start point (corrected by Newton's method). A start on a bifurcation
+        point (``[R_u R_lam]`` rank-deficient there only) is left along its
+        tangent rays: the diagram then has that point beside the start
+        (``points[0].info["bifurcation_point"]`` is its id).
     lam_range : (float, float), optional
-        Bound on the parameter (reported when hit).
+        Window on the parameter: branches stop at its ends (reported in
+        ``meta["bounds"]``). On a periodic parameter (``problem.periods[-1] > 0``,
+        e.g. the angle of a circular path) a window covering at least one
+        period does not cut the branches: they are followed until they close
+        modulo the periods, so the diagram is the same for every such window,
+        and the parameter of every point is reduced into the reference period
+        ``[lo, lo + period)`` (of a wider window, the period that holds
+        ``lam0``; ``[0, period)`` when unbounded and ``0 <= lam0 < period``;
+        :func:`~continuation.explore_singular.lam_window`). ``lam0`` must lie
+        in the window.
     box : (lower, upper), optional
-        Bounds on the state.
+        Bounds on the state (``n`` entries each); branches stop there.
     max_branches : int
         Budget of traced branches; the queue left when it is spent is reported.
     delta : float
@@ -80,15 +109,32 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
         a diagram is built by :func:`continuation.explore_singular.explore_singular`
         on the extended system. ``"auto"`` decides from the start point: Newton
         at fixed ``lam0`` fails on a singular ``R_u``, or ``[R_u R_lam]`` is
-        rank-deficient there.
+        rank-deficient there, and at the points of the singular curve at
+        ``lam0 +- 1e-2`` as well
+        (:func:`~continuation.explore_singular.singular_along`; an isolated
+        bifurcation point as start gives a regular diagram).
     **anm_options
         Passed to :class:`ANMOptions` (``order``, ``eps``, ``tol``, ``max_steps`` ...).
 
     Returns
     -------
     Diagram
-        With ``meta["bounds"]`` counting the branches stopped by each bound and
-        ``meta["pending"]`` the rays left unexplored when the budget ran out.
+        A graph: every branch has the id of the point it leaves from
+        (``start``) and of the bifurcation point it arrives at (``end``), or
+        ``end = None`` when it stopped otherwise (at a bound of the window or
+        box, the step budget, ...: ``branch.termination`` says which; a branch
+        closed on itself ends at its start). ``meta["bounds"]`` counts the
+        branches stopped by each termination, ``meta["pending"]`` the rays
+        left unexplored when the budget ran out (rays of a point on the window's
+        end that leave the window are marked ``-1`` and listed in the point's
+        ``info["rays_outside_window"]``), ``meta["failed_rays"]`` the
+        number of rays along which no branch could be started and
+        ``meta["failures"]`` one record for each (point id, kind, ``lam``,
+        kernel dimension, ray index and the reason), ``meta["lam_period"]``
+        the period of the parameter (``None``: not periodic) and
+        ``meta["lam_reference"]`` the start of the period points are reduced
+        into (``None``: not reduced); ``diagram.periods`` holds the period of
+        every unknown.
     """
     if not isinstance(problem, Problem):
         raise InputTypeError(f"`problem` must be a continuation.Problem, got {type(problem).__name__}")
@@ -99,35 +145,52 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
     if singular not in ("auto", True, False):
         raise InputError(f"`singular` must be 'auto', True or False, got {singular!r}")
     opts = ANMOptions(lam_range=lam_range, box=box, bifurcations="stop", **anm_options)
+    if opts.lam_range is not None and not opts.lam_range[0] <= float(lam0) <= opts.lam_range[1]:
+        raise InputError(f"`lam0` = {float(lam0)!r} is outside `lam_range` = {opts.lam_range!r}")
     if singular == "auto":
         try:
             u_s = solve(problem, lam0, u0, tol=min(opts.tol, 1e-12))
-            singular = is_singular_start(problem, np.append(u_s, float(lam0)))
+            U_s = np.append(u_s, float(lam0))
+            singular = is_singular_start(problem, U_s) and singular_along(problem, U_s)
         except (SingularJacobianError, ConvergenceError):
-            singular = is_singular_start(problem, np.append(np.asarray(u0, float), float(lam0)),
-                                         rtol=1e-4)
+            U_g = np.append(np.asarray(u0, float), float(lam0))
+            singular = is_singular_start(problem, U_g, rtol=1e-4) and singular_along(problem, U_g)
             if not singular:
                 raise
     if singular:
         kw = {k: v for k, v in anm_options.items() if k in ("order", "eps", "tol", "max_steps")}
         return explore_singular(problem, u0, lam0, max_curves=max_branches, delta=delta,
                                 point_tol=point_tol, callback=callback, lam_range=lam_range,
-                                **kw)
+                                box=box, **kw)
+    period = float(problem.periods[-1])
+    trace_range, ref = lam_window(opts.lam_range, period, float(lam0))
+    if trace_range != opts.lam_range:
+        opts = replace(opts, lam_range=trace_range)
     u0 = solve(problem, lam0, u0, tol=min(opts.tol, 1e-12))
     U0 = np.append(u0, float(lam0))
     dg = Diagram(problem.names, problem, meta={
         "problem": problem.name, "params": dict(problem.params), "options": opts.as_dict(),
-        "lam_range": lam_range, "delta": delta})
-    start = dg.add_point("start", U0)
-    t0 = initial_tangent(problem, U0, 1)
+        "lam_range": lam_range, "trace_range": trace_range, "delta": delta,
+        "lam_period": period if period > 0 else None, "lam_reference": ref})
+    start = dg.add_point("start", reduce_lam(U0, ref, period, point_tol))
     ws = _Workspace(problem, opts.order)
     _, J0 = problem.jacobian_U(U0)
     scale = float(np.linalg.norm(J0, 2))
-
-    jobs = deque([(start.id, None, t0), (start.id, None, -t0)])
+    an0 = analyze_point(problem, U0, scale=scale)
+    if an0.kernel_dim >= 2:  # the start is a bifurcation point: leave it along its rays
+        dirs = bifurcation_tangents(problem, an0, seed=seed)
+        Q = dg.add_point(an0.kind, start.U, kernel_dim=an0.kernel_dim, rays=dirs.rays,
+                         explored=[None] * len(dirs.rays),
+                         info={"singular_values": an0.singular_values.tolist(),
+                               "degenerate_abe": dirs.degenerate, "detected_by": "start point"})
+        start.info["bifurcation_point"] = Q.id
+        jobs = deque((Q.id, j, r) for j, r in enumerate(dirs.rays))
+    else:
+        t0 = initial_tangent(problem, U0, 1)
+        jobs = deque([(start.id, None, t0), (start.id, None, -t0)])
     bounds: dict[str, int] = {}
     messages: list[str] = []  # why branches that did not end at a bifurcation point stopped
-    failed_rays = 0
+    failures: list[dict] = []  # rays along which no branch could be started, and why
     while jobs:
         if len(dg.branches) >= max_branches:
             break
@@ -135,6 +198,10 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
         P = dg.points[pid]
         if ray_idx is not None:
             if P.explored[ray_idx] is not None:
+                continue
+            if _outside(opts, P.U + delta * t):  # the ray leaves the window / box here
+                P.explored[ray_idx] = -1
+                P.info.setdefault("rays_outside_window", []).append(ray_idx)
                 continue
             U_s = None
             for d in (delta, delta / 10, delta / 100):
@@ -144,7 +211,9 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
                     break
             if U_s is None:
                 P.explored[ray_idx] = -1
-                failed_rays += 1
+                failures.append(_failure(P, ray_idx, (
+                    f"Newton's method did not put the point predicted at distance {delta:g} "
+                    f"(and {delta / 10:g}, {delta / 100:g}) along the ray back onto R = 0")))
                 log.warning("could not leave point %d along ray %d", pid, ray_idx)
                 continue
         else:
@@ -154,9 +223,15 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
         cont = ANMContinuer(problem, U_s[:-1], U_s[-1], options=opts, tangent=t, correct_start=False)
         cont.run()
         br = cont.branch()
-        if not br.segments:
+        if not br.segments:  # never stored: a branch is at least one segment
             if ray_idx is not None:
                 P.explored[ray_idx] = -1
+                if br.termination in (Termination.LAM_RANGE, Termination.BOX):
+                    # the ray leaves the window (a point on its end): not a failure
+                    P.info.setdefault("rays_outside_window", []).append(ray_idx)
+                    continue
+                failures.append(_failure(P, ray_idx, f"no step could be taken from the ray's "
+                                                     f"start: {br.message}"))
             bounds[br.termination.name] = bounds.get(br.termination.name, 0) + 1
             messages.append(br.message)
             continue
@@ -170,7 +245,8 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
                 an = analyze_point(problem, bp.U, scale=scale)
                 dirs = bifurcation_tangents(problem, an, seed=seed)
                 kind = an.kind if an.kernel_dim >= 2 else "bifurcation (unconfirmed rank)"
-                Q = dg.add_point(kind, bp.U, kernel_dim=an.kernel_dim, rays=dirs.rays,
+                Q = dg.add_point(kind, reduce_lam(bp.U, ref, period, point_tol),
+                                 kernel_dim=an.kernel_dim, rays=dirs.rays,
                                  explored=[None] * len(dirs.rays),
                                  info={"singular_values": an.singular_values.tolist(),
                                        "degenerate_abe": dirs.degenerate,
@@ -181,6 +257,8 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
         else:
             bounds[br.termination.name] = bounds.get(br.termination.name, 0) + 1
             messages.append(br.message)
+            if br.termination is Termination.CLOSED:
+                end_id = pid  # a loop: it ends where it started
         b = dg.add_branch(br, start=pid, end=end_id)
         if ray_idx is not None:
             P.explored[ray_idx] = b.id
@@ -197,7 +275,8 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
         for f in br.folds:
             F = dg.find_point(f.U, point_tol, kinds=["fold"])
             if F is None:
-                F = dg.add_point("fold", f.U, info={"d2lam": f.info.get("d2", math.nan)})
+                F = dg.add_point("fold", reduce_lam(f.U, ref, period, point_tol),
+                                 info={"d2lam": f.info.get("d2", math.nan)})
             if b.id not in F.branches:
                 F.branches.append(b.id)
         if callback is not None:
@@ -206,7 +285,7 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
     if not dg.branches:
         log.warning("no branch could be traced from the start point: %s", "; ".join(messages))
     dg.meta.update({"bounds": bounds, "messages": messages, "pending": pending,
-                    "failed_rays": failed_rays,
+                    "failed_rays": len(failures), "failures": failures,
                     "budget_exhausted": bool(jobs) and len(dg.branches) >= max_branches,
                     "counters": dg.counters.as_dict()})
     return dg
