@@ -429,7 +429,9 @@ def assert_identity(lhs, rhs, r, *parts, tol=1e-12):
     parts = [p.coeffs if isinstance(p, Taylor) else np.asarray(p) for p in parts]
     assert np.all(np.isfinite(lhs))
     for rho in set(weights(r, rhs, *parts)):
-        w = rho ** np.arange(K + 1)
+        # rho^k, divided by rho^K when rho > 1 (the ratio below is unchanged, nothing overflows)
+        k = np.arange(K + 1)
+        w = rho ** k if rho <= 1 else (1.0 / rho) ** (K - k)
         scale = max([1e-300] + [np.max(np.abs(p) * w) for p in [rhs, *parts]])
         err = np.max(np.abs(lhs - rhs) * w) / scale
         assert err <= tol, f"identity violated: scaled error {err:.3e} (rho = {rho:.3g})"
@@ -517,6 +519,8 @@ def test_arctan2_of_sin_cos(x0, shape):
 
 @FAST
 @given(v=_two_inputs(floats(-5, 5), away_from_zero(-5, 5, 0.1)))
+@example(v=(0.0, 0.0, 0.0, -1.0, 0.0, 4.1279328898892676e-29))  # rho = 1.6e14: weights overflowed
+@example(v=(1.0, 2.8359006392363975e-27, 0.0, -1.0, 0.0, 0.0))
 def test_product_over_factor(v):
     """(x * y) / y = x, y0 in [-5, -0.1] U [0.1, 5]."""
     cx, cy = list(v[:3]), list(v[3:])
