@@ -478,12 +478,17 @@ def auto_labels(diagram, max_labels: int = 8) -> dict:
 
     items = []  # (s, where, is_special)
     if len(anchors) >= 2:
+        # one regular point halfway between consecutive special points; two (at the thirds)
+        # on an arc with only its two end points (e.g. between two crossings of singular curves)
+        fracs = (1 / 3, 2 / 3) if len(anchors) == 2 else (0.5,)
         for k, (s, pid) in enumerate(anchors):
             items.append((s, pid, True))
             if k + 1 < len(anchors):
                 s_next = anchors[k + 1][0]
                 if s_next - s > 1e-6 * max(length, 1.0):
-                    items.append((0.5 * (s + s_next), (b.id, 0.5 * (s + s_next)), False))
+                    for f in fracs:
+                        s_mid = s + f * (s_next - s)
+                        items.append((s_mid, (b.id, s_mid), False))
     else:
         specials = {round(s, 9): pid for s, pid in anchors}
         for frac in (0.0, 1 / 3, 2 / 3, 1.0):

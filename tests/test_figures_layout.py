@@ -15,10 +15,11 @@ import numpy as np
 import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.lines import Line2D
+from matplotlib.figure import Figure
 
 from flexkin.continuation.explore import explore
 from flexkin.models import ThreeUS, circle, screw_motion_branches, screw_motion_state, vertical
-from flexkin.studies.figures import auto_labels, diagram_figure
+from flexkin.studies.figures import auto_labels, diagram_figure, plot_diagram
 
 R, ALPHA = 10.0, np.pi / 2
 PAGE = 7.5  # inches: the text width of a page, with margins to spare
@@ -157,8 +158,12 @@ def test_vertical_leg_band_boundaries_are_in_the_legend(cases):
 
 
 def test_periodic_parameter_spans_one_period_and_cuts_are_marked(cases):
-    c = cases["circle"]
-    ax = c["ax"]
+    # a window starting at phi = 1 rad cuts curves that the automatic window (starting at a
+    # crossing) leaves whole
+    fig = Figure(figsize=(7, 5))
+    FigureCanvasAgg(fig)
+    ax = plot_diagram(cases["circle"]["dg"], ax=fig.add_subplot(), wrap={"phi": 1.0},
+                      samples=200)
     info = ax.flexkin
     lo, hi = info.windows[-1]
     assert hi - lo == pytest.approx(2 * np.pi, abs=1e-12)
