@@ -16,7 +16,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..models import ThreeUS, radial, screw_motion_branches, screw_motion_state
+from ..models import FourBar, ThreeUS, radial, screw_motion_branches, screw_motion_state
 
 __all__ = ["ModelSpec", "MODELS", "NoStartError", "three_us_start"]
 
@@ -125,6 +125,20 @@ def three_us_start(mechanism: ThreeUS, path, lam0: float) -> tuple[np.ndarray, s
                        f"do not reach rho = {rho0:g}; pass --guess")
 
 
+def four_bar_start(mechanism: FourBar, path, lam0: float) -> tuple[np.ndarray, str]:
+    """Freudenstein's closed form (assembly mode +1) at the crank angle ``lam0``."""
+    from ..errors import InputError
+    from ..models import CrankPath
+
+    if not isinstance(path, CrankPath):
+        raise NoStartError("the four-bar is driven along its crank path `input` (lam = t2)")
+    try:
+        t3, t4 = mechanism.freudenstein(float(lam0), mode=1)
+    except InputError as e:
+        raise NoStartError(str(e)) from None
+    return np.array([float(t3), float(t4)]), "Freudenstein closed form, assembly mode +1"
+
+
 MODELS: dict[str, ModelSpec] = {
     "three-us": ModelSpec(
         cls=ThreeUS,
@@ -134,5 +148,11 @@ MODELS: dict[str, ModelSpec] = {
         start=three_us_start,
         groups=(("t11", "t21"), ("t12", "t22"), ("t13", "t23")),
         group_shift=2.0 * np.pi,
+    ),
+    "four-bar": ModelSpec(
+        cls=FourBar,
+        summary="planar four-bar linkage (parameters a, b, c, d; path input: lam = crank t2)",
+        angle_joints=True,
+        start=four_bar_start,
     ),
 }
