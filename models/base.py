@@ -119,7 +119,11 @@ class Mechanism(abc.ABC):
       readable as an attribute of the instance;
     * ``output_names`` : names of the output coordinates ``X`` prescribed by a
       path (default ``("x", "y", "z")``);
-    * :meth:`constraints` ``(u, X) -> list of n scalars``.
+    * :meth:`constraints` ``(u, X) -> list of n scalars``;
+    * optionally ``actuation_groups`` : tuple of tuples of joint names, the
+      drivable joints grouped so that an actuation choice drives one joint of
+      each group (the 3-US: one group per leg); ``None`` (default): any
+      ``len(output_names)`` of the joints.
 
     The constraints must be written only with operators and numpy ufuncs on
     the entries of ``u`` and ``X`` (no ``math.*``, no ``float()``, no branching
@@ -130,6 +134,7 @@ class Mechanism(abc.ABC):
     joint_names: tuple[str, ...] = ()
     output_names: tuple[str, ...] = ("x", "y", "z")
     param_names: tuple[str, ...] = ()
+    actuation_groups: tuple[tuple[str, ...], ...] | None = None
 
     # --- description -------------------------------------------------------------
     @property

@@ -107,6 +107,7 @@ class ThreeUS(Mechanism):
 
     joint_names = ("t11", "t21", "t12", "t22", "t13", "t23")
     param_names = ("R", "alpha")
+    actuation_groups = (("t11", "t21"), ("t12", "t22"), ("t13", "t23"))  # one joint per leg
 
     def __init__(self, R: float = 10.0, alpha: float = np.pi / 2):
         self._R = check_real("R", R, lower=0.0, lower_open=True)
