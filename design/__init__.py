@@ -7,5 +7,12 @@ maps, flexure sizing and the optimisation objective. Built on :mod:`models` and
 """
 
 from .actuation import Actuation, actuation_choices, actuation_groups, make_actuation
+from .singularities import (ConstraintJacobians, SingularPoint, actuated_turning_points,
+                            amplification, amplification_exponent, find_singularities,
+                            one_sided_slopes)
 
-__all__ = ["Actuation", "actuation_choices", "actuation_groups", "make_actuation"]
+__all__ = [
+    "Actuation", "ConstraintJacobians", "SingularPoint", "actuated_turning_points",
+    "actuation_choices", "actuation_groups", "amplification", "amplification_exponent",
+    "find_singularities", "make_actuation", "one_sided_slopes",
+]

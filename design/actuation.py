@@ -159,8 +159,8 @@ def actuation_choices(mechanism, choice="all") -> list[Actuation]:
         ``"all"``: every choice (the product of the groups, in group order;
         for the 3-US the 8 choices from ``t11,t12,t13`` to ``t21,t22,t23``);
         ``"first"``, ``"second"``, ...: the k-th joint of every group;
-        ``"t11,t22,t13"``: that choice; a sequence of such strings or of
-        sequences of names: those choices.
+        ``"t11,t22,t13"``: that choice; a sequence of such strings (keywords
+        included) or of sequences of names: those choices, each once.
 
     Returns
     -------
@@ -208,5 +208,11 @@ def actuation_choices(mechanism, choice="all") -> list[Actuation]:
     if all(isinstance(j, str) and "," not in j for j in items) and len(items) == m \
             and all(j in names for j in items):
         return [make_actuation(mechanism, items)]  # one choice given as a list of names
-    return [make_actuation(mechanism, c.joints if isinstance(c, Actuation) else c)
-            for c in items]
+    out: list[Actuation] = []
+    for c in items:
+        if isinstance(c, (str, Actuation)):
+            more = actuation_choices(mechanism, c)
+        else:
+            more = [make_actuation(mechanism, c)]
+        out += [a for a in more if a not in out]
+    return out

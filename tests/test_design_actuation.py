@@ -98,3 +98,10 @@ def test_bad_declaration():
         actuation_groups = (("p",), ("zz",))
     with pytest.raises(InputError, match="actuation_groups"):
         actuation_choices(Bad())
+
+
+def test_list_of_keywords_and_choices_without_repeats():
+    m = ThreeUS()
+    got = actuation_choices(m, ["first", "second", "t11,t12,t13", ("t21", "t12", "t13")])
+    assert [a.label for a in got] == ["t11,t12,t13", "t21,t22,t23", "t21,t12,t13"]
+    assert len(actuation_choices(m, ["all", "first"])) == 8

@@ -1,0 +1,692 @@
+r"""Singularities of an actuation choice, located on the branches of a diagram.
+
+With the joints split into actuated ``a`` and passive ``p`` and the output
+``X`` (for the 3-US the centroid ``G``), the closed-loop equations
+``R(u, X) = 0`` of a mechanism give, to first order,
+
+.. math::
+
+    R_p\, dp + R_a\, da + R_X\, dX = 0 .
+
+* A **parallel** (type II) singularity is where ``[R_p R_X]`` (square,
+  ``n x n``) loses rank: with the actuators locked (``da = 0``) the output can
+  still move.
+* A **serial** (type I) singularity is where ``[R_p R_a]`` loses rank: the
+  inverse kinematics degenerates. ``[R_p R_a]`` is ``R_u`` with its columns
+  permuted, so its zeros do not depend on the actuation choice: along a path
+  they are the folds (workspace limits) and bifurcation points of the diagram.
+
+The Jacobians ``R_u``, ``R_X`` of the mechanism's constraints and ``dX/dlam``
+of the path come from the engine's automatic differentiation (the
+constraints and the path are traced into tapes, :func:`continuation.trace`);
+nobody writes them and nothing is differenced. Along a branch the signed
+determinants are scalar functions of the arc-length ``s``: they are sampled on
+each Taylor segment, their sign changes bracketed and located by Brent's
+method on the segment polynomials, then refined on the exact solution curve
+(Newton on ``R(U) = 0``, ``t . (U - U_ref) = sigma`` for each trial
+``sigma``), so that the located ``lam`` is exact to ~1e-12. Zeros at a branch
+end (a bifurcation point where branches stop) are recognised from the
+normalised determinant there.
+
+The path-restricted view of the seed paper (Section 4.2): along a path, an
+actuated joint with a vertical tangent, ``dtheta_a/ds = 0`` while
+``dlam/ds != 0``, is a parallel singularity of the path direction;
+:func:`actuated_turning_points` locates them with
+:meth:`continuation.Branch.turning_points` inside branches and from the end
+tangents at branch ends.
+
+Notes
+-----
+A zero of a determinant that does not change sign inside a branch (a double
+zero, non-generic) is not located; two sign changes closer than the sample
+spacing (12 points per Taylor segment) are missed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import brentq
+
+from ..continuation import Diagram, trace
+from ..errors import InputError, InputTypeError, NumericalError
+from .actuation import Actuation, actuation_choices
+
+__all__ = ["SingularPoint", "ConstraintJacobians", "find_singularities",
+           "actuated_turning_points", "one_sided_slopes", "amplification",
+           "amplification_exponent"]
+
+_NODES = 12          # samples per Taylor segment (Chebyshev-Lobatto)
+_END_RATIO = 1e-8    # normalised determinant under which a branch end is singular
+_RANK_RTOL = 1e-7    # relative singular value under which a direction is in the kernel
+_NOISE = 1e-12       # normalised determinant under which its computed sign is not trusted
+
+
+@dataclass(frozen=True)
+class SingularPoint:
+    """A located singularity of an actuation choice.
+
+    Attributes
+    ----------
+    kind : str
+        ``"parallel singularity"`` (``[R_p R_X]`` singular), ``"serial
+        singularity"`` (``[R_p R_a]`` singular) or ``"turning point"`` (an
+        actuated joint stationary along the path: the path-restricted view of a
+        parallel singularity).
+    actuation : str
+        The driven joints, comma-separated (``""`` for a serial singularity,
+        which does not depend on the choice).
+    branches : tuple of int
+        Diagram branches on which it was found (several for a point where
+        branches end).
+    s : float
+        Arc-length on the first of them.
+    U : ndarray, shape (n + 1,)
+        The point ``(u, lam)``.
+    corank : int
+        Rank deficiency of the singular matrix at ``U`` (``0`` for a turning
+        point that is not a rank loss at the end point's accuracy).
+    detected_by : str
+        ``"sign change"``, ``"branch end"``, ``"turning point of t11"``, ...
+    joints : tuple of str
+        For a turning point, the stationary actuated joint(s).
+    info : dict
+        ``ratio`` (the normalised determinant ``|det| / prod ||columns||`` at
+        the point), ``refined`` (located on the exact curve), ...
+    """
+
+    kind: str
+    actuation: str
+    branches: tuple
+    s: float
+    U: np.ndarray
+    corank: int
+    detected_by: str
+    joints: tuple = ()
+    info: dict = field(default_factory=dict)
+
+    @property
+    def lam(self) -> float:
+        return float(self.U[-1])
+
+    @property
+    def branch(self) -> int:
+        return int(self.branches[0])
+
+
+class ConstraintJacobians:
+    """``R_u``, ``R_X`` and ``dX/dlam`` of a mechanism on a path, by automatic differentiation.
+
+    Parameters
+    ----------
+    mechanism : models.Mechanism
+    path : models.Path
+
+    Notes
+    -----
+    ``mechanism.constraints(u, X)`` is traced as a function of the ``n + m``
+    inputs ``(u, X)`` and ``path.point(lam)`` as a function of ``lam``; their
+    Jacobians are evaluated by the compiled tape kernels.
+    """
+
+    def __init__(self, mechanism, path):
+        names = getattr(mechanism, "joint_names", None)
+        if not names or not callable(getattr(mechanism, "constraints", None)):
+            raise InputTypeError(f"`mechanism` must be a models.Mechanism, got "
+                                 f"{type(mechanism).__name__}")
+        if not callable(getattr(path, "point", None)):
+            raise InputTypeError(f"`path` must be a models.Path, got {type(path).__name__}")
+        self.mechanism = mechanism
+        self.path = path
+        self.n = n = len(names)
+        self.m = m = len(mechanism.output_names)
+        self.names = tuple(names) + (path.lam_name,)
+        self.constraints_tape = trace(None, n + m,
+                                      call=lambda x: list(mechanism.constraints(x[:n], x[n:])))
+        self.path_tape = trace(None, 1, call=lambda x: list(path.point(x[0])))
+        if self.constraints_tape.n_out != n:
+            raise InputError(f"{type(mechanism).__name__}.constraints must return n = {n} "
+                             f"values, got {self.constraints_tape.n_out}")
+        if self.path_tape.n_out != m:
+            raise InputError(f"path {path.label!r} prescribes {self.path_tape.n_out} "
+                             f"coordinates; {type(mechanism).__name__} has m = {m} outputs "
+                             f"{tuple(mechanism.output_names)}")
+
+    def output(self, lam) -> np.ndarray:
+        """``X(lam)``, shape (m,)."""
+        return self.path_tape.values(np.array([float(lam)]))
+
+    def jacobians(self, U):
+        """``(R_u (n, n), R_X (n, m), dX/dlam (m,))`` at ``U = (u, lam)``."""
+        U = np.asarray(U, dtype=float)
+        X, dX = self.path_tape.jacobian(np.array([U[-1]]))
+        _, J = self.constraints_tape.jacobian(np.concatenate([U[:-1], X]))
+        return J[:, : self.n], J[:, self.n:], dX[:, 0]
+
+    def stacked(self, U) -> np.ndarray:
+        """``[R_u R_X]`` at many points: ``U`` (k, n+1) -> (k, n, n + m)."""
+        U = np.atleast_2d(np.asarray(U, dtype=float))
+        out = np.empty((U.shape[0], self.n, self.n + self.m))
+        for i, row in enumerate(U):
+            Ru, RX, _ = self.jacobians(row)
+            out[i, :, : self.n] = Ru
+            out[i, :, self.n:] = RX
+        return out
+
+    def columns(self, act: Actuation, kind: str) -> list:
+        """Column indices of ``[R_u R_X]`` forming ``[R_p R_X]`` (``"parallel"``)
+        or ``[R_p R_a]`` (``"serial"``)."""
+        p = list(act.passive)
+        if kind == "parallel":
+            return p + list(range(self.n, self.n + self.m))
+        if kind == "serial":
+            return p + list(act.actuated)
+        raise InputError(f"`kind` must be 'parallel' or 'serial', got {kind!r}")
+
+    def determinant(self, U, act: Actuation, kind: str):
+        """Signed determinant and normalised determinant ``|det| / prod ||col||``
+        of ``[R_p R_X]`` or ``[R_p R_a]`` at the point(s) ``U``."""
+        M = self.stacked(U)[:, :, self.columns(act, kind)]
+        return _det_ratio(M)
+
+    def corank(self, U, act: Actuation, kind: str) -> int:
+        """Rank deficiency of ``[R_p R_X]`` / ``[R_p R_a]`` at ``U`` (relative
+        singular values under 1e-7)."""
+        M = self.stacked(U)[0][:, self.columns(act, kind)]
+        sv = np.linalg.svd(M, compute_uv=False)
+        return int(np.sum(sv <= _RANK_RTOL * max(sv[0], 1e-300)))
+
+
+def _det_ratio(M):
+    det = np.linalg.det(M)
+    norms = np.prod(np.linalg.norm(M, axis=-2), axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(norms > 0, np.abs(det) / norms, 0.0)
+    return det, ratio
+
+
+def _check_diagram(diagram, jac: ConstraintJacobians):
+    if not isinstance(diagram, Diagram):
+        raise InputTypeError(f"`diagram` must be a continuation.Diagram, got "
+                             f"{type(diagram).__name__}")
+    if tuple(diagram.names) != jac.names:
+        raise InputError(f"the diagram's unknowns {tuple(diagram.names)} are not those of "
+                         f"the mechanism on the path {jac.names}")
+
+
+def _connector_length(diagram, b) -> float:
+    """Arc-length of the bridge at the start of a branch leaving a bifurcation point.
+
+    :func:`continuation.explore` starts such a branch at a distance ``delta``
+    from the point and bridges the gap with a cubic Hermite segment, which is
+    not a solution of ``R = 0``; nothing is located on it.
+    """
+    if b.start is None or not b.branch.segments:
+        return 0.0
+    if "bifurcation" not in diagram.points[b.start].kind:
+        return 0.0
+    return float(b.branch.segments[0].a_max)
+
+
+def _nodes(a_max, k=_NODES):
+    x = 0.5 * (1.0 - np.cos(np.pi * np.arange(k) / (k - 1)))
+    return a_max * x
+
+
+def _branch_samples(b):
+    """Arc-lengths sampling every segment of a diagram branch (ends included)."""
+    s = [seg.s0 + _nodes(seg.a_max) for seg in b.branch.segments]
+    s = np.unique(np.concatenate(s)) if s else np.empty(0)
+    return s[(s >= 0.0) & (s <= b.branch.length)]
+
+
+def _derivative(b, s):
+    """``dU/ds`` (base unknowns) of a diagram branch at arc-lengths ``s`` (k,),
+    from the derivatives of the segment polynomials."""
+    br = b.branch
+    s0 = np.array([seg.s0 for seg in br.segments])
+    idx = np.clip(np.searchsorted(s0, s, side="right") - 1, 0, len(br.segments) - 1)
+    d = np.empty((s.size, len(br.names)))
+    for i in np.unique(idx):
+        sel = idx == i
+        seg = br.segments[i]
+        d[sel] = seg.derivative(s[sel] - seg.s0)
+    return d if b.columns is None else d[:, b.columns]
+
+
+def _changes_sign(b, s, j, frac=0.02, floor=1e-7):
+    """Whether ``dU_j/ds`` changes sign across ``s`` above the series noise: at
+    ``s -+ h`` (``h`` = ``frac`` of the local segment) both values exceed
+    ``floor`` and have opposite signs. Rejects the spurious roots of a
+    derivative that is merely tiny (e.g. ``t1 ~ z^3`` near the 3-US planar
+    configuration, where ``dt1/ds`` is at the level of the truncation error)."""
+    segs = b.branch.segments
+    s0 = np.array([seg.s0 for seg in segs])
+    i = int(np.clip(np.searchsorted(s0, s, side="right") - 1, 0, len(segs) - 1))
+    h = frac * segs[i].a_max
+    lo, hi = max(s - h, 0.0), min(s + h, b.branch.length)
+    d = _derivative(b, np.array([lo, hi]))[:, j]
+    return bool(d[0] * d[1] < 0 and min(abs(d[0]), abs(d[1])) >= floor)
+
+
+def _end_tangent(b, end):
+    """Unit tangent ``dU/ds`` of a diagram branch at its start (``0``) or end (``1``),
+    from the derivative of the first / last segment polynomial (base unknowns)."""
+    segs = b.branch.segments
+    seg = segs[0] if end == 0 else segs[-1]
+    d = seg.derivative(0.0 if end == 0 else seg.a_max)
+    if b.columns is not None:
+        d = d[b.columns]
+    return d / np.linalg.norm(d)
+
+
+class _Curve:
+    """Exact points of the solution curve near a branch point (bordered Newton)."""
+
+    def __init__(self, problem, b, s_ref):
+        self.problem = problem
+        self.b = b
+        self.s_ref = s_ref
+        self.U_ref = b.branch(s_ref)
+        self.t = b.branch.tangent(s_ref)
+
+    def sigma(self, s):
+        return float(self.t @ (self.b.branch(s) - self.U_ref))
+
+    def point(self, sigma):
+        U = self.b.branch(np.clip(self.s_ref + sigma, 0.0, self.b.branch.length)).copy()
+        t = self.t
+        for _ in range(30):
+            r, J = self.problem.jacobian_U(U)
+            F = np.append(r, t @ (U - self.U_ref) - sigma)
+            if np.max(np.abs(F)) <= 1e-15 * (1.0 + np.max(np.abs(U))):
+                return U
+            dU = np.linalg.solve(np.vstack([J, t]), -F)
+            U += dU
+            if np.max(np.abs(dU)) <= 4e-16 * (1.0 + np.max(np.abs(U))):
+                return U
+        if np.max(np.abs(self.problem.residual_U(U))) > 1e-10:
+            raise NumericalError(f"could not refine a point at s = {self.s_ref:g}")
+        return U
+
+
+def _locate_sign_changes(jac, b, problem, det_fn, ratio_fn, s_min=0.0):
+    """Zeros of ``det_fn(U)`` (signed) by sign changes along a diagram branch.
+
+    A sign change counts only between samples whose normalised determinant
+    exceeds the round-off floor ``_NOISE`` (near a degenerate zero, as at a
+    bifurcation point where branches end, the computed sign is noise).
+
+    Returns a list of ``(s, U, refined)``."""
+    s = _branch_samples(b)
+    s = s[s >= s_min]
+    if s.size < 2:
+        return []
+    U_s = b.states(s)
+    g = det_fn(U_s)
+    ok = ratio_fn(U_s) >= _NOISE
+    out = []
+    for i in range(s.size - 1):
+        if not (ok[i] and ok[i + 1]) or np.sign(g[i]) == np.sign(g[i + 1]):
+            continue
+        f = lambda x: float(det_fn(b.states(np.array([x])))[0])  # noqa: E731
+        s_star = brentq(f, s[i], s[i + 1], xtol=1e-15, rtol=1e-15, maxiter=200)
+        U = b.states(s_star)
+        refined = False
+        if problem is not None and b.kind == "regular":
+            try:
+                cur = _Curve(problem, b, s_star)
+                lo, hi = cur.sigma(s[i]), cur.sigma(s[i + 1])
+                fe = lambda x: float(det_fn(cur.point(x)[None])[0])  # noqa: E731
+                flo, fhi = fe(lo), fe(hi)
+                if np.sign(flo) != np.sign(fhi):
+                    sig = brentq(fe, lo, hi, xtol=1e-16, rtol=1e-15, maxiter=200)
+                    U = cur.point(sig)
+                    s_star = s_star + sig
+                    refined = True
+            except (NumericalError, np.linalg.LinAlgError, ValueError):
+                refined = False
+        out.append((float(s_star), np.asarray(U, float), refined))
+    return out
+
+
+def _end_zeros(b, ratio_fn):
+    """Branch ends where the normalised determinant vanishes: ``[(end, s, U)]``."""
+    out = []
+    L = b.branch.length
+    for end, s in ((0, 0.0), (1, L)):
+        U = b.states(s)
+        if ratio_fn(U[None])[0] <= _END_RATIO:
+            out.append((end, s, U))
+    return out
+
+
+def _group_ends(diagram, found, tol=1e-7):
+    """Merge branch-end zeros lying at the same point (the branches through it)."""
+    groups = []
+    for bid, s, U in found:
+        for g in groups:
+            if np.max(np.abs(diagram.wrap(U - g[2]))) <= tol:
+                g[0].append(bid)
+                break
+        else:
+            groups.append([[bid], s, U])
+    return groups
+
+
+def find_singularities(diagram, mechanism, path, actuation="all", *, serial=True):
+    """Parallel (per actuation choice) and serial singularities on every branch.
+
+    Parameters
+    ----------
+    diagram : continuation.Diagram
+        A diagram of ``mechanism.problem(path)`` (its unknowns must be the
+        mechanism's joints and the path parameter).
+    mechanism : models.Mechanism
+    path : models.Path
+    actuation : str or sequence
+        Choices as in :func:`design.actuation.actuation_choices` (default all).
+    serial : bool
+        Also locate the serial singularities (zeros of ``det [R_p R_a]``,
+        reported once with ``actuation = ""``: they do not depend on the choice).
+
+    Returns
+    -------
+    list of SingularPoint
+        Sorted by kind, actuation, branch and arc-length. Points where several
+        branches end are reported once, with all those branches.
+    """
+    jac = ConstraintJacobians(mechanism, path)
+    _check_diagram(diagram, jac)
+    acts = actuation_choices(mechanism, actuation)
+    problem = diagram.problem if diagram.problem is not None else mechanism.problem(path)
+    jobs = [("parallel singularity", a, "parallel") for a in acts]
+    if serial:
+        jobs.append(("serial singularity", acts[0], "serial"))
+    cache: dict = {}
+
+    def stacked(U):
+        key = U.tobytes()
+        M = cache.get(key)
+        if M is None:
+            M = jac.stacked(U)
+            if len(cache) < 200000:
+                cache[key] = M
+        return M
+
+    out = []
+    for kind, act, which in jobs:
+        cols = jac.columns(act, which)
+
+        def det_fn(U):
+            return np.linalg.det(stacked(np.atleast_2d(U))[:, :, cols])
+
+        def ratio_fn(U):
+            return _det_ratio(stacked(np.atleast_2d(U))[:, :, cols])[1]
+
+        label = act.label if which == "parallel" else ""
+        ends = []
+        for b in diagram.branches:
+            if not b.branch.segments:
+                continue
+            for s, U, refined in _locate_sign_changes(jac, b, problem, det_fn, ratio_fn,
+                                                         _connector_length(diagram, b)):
+                out.append(SingularPoint(kind, label, (b.id,), s, U,
+                                         jac.corank(U, act, which), "sign change",
+                                         info={"ratio": float(ratio_fn(U)[0]),
+                                               "refined": refined}))
+            for end, s, U in _end_zeros(b, ratio_fn):
+                ends.append((b.id, s, U))
+        for bids, s, U in _group_ends(diagram, ends):
+            P = diagram.find_point(U, 1e-7)
+            if P is not None:
+                U = P.U.copy()
+            out.append(SingularPoint(kind, label, tuple(bids), s, U, jac.corank(U, act, which),
+                                     "branch end",
+                                     info={"ratio": float(ratio_fn(U)[0]), "refined": P is not None,
+                                           "point": None if P is None else P.id}))
+    order = {"serial singularity": 0, "parallel singularity": 1}
+    return sorted(out, key=lambda p: (order[p.kind], p.actuation, p.branches[0], p.s))
+
+
+def actuated_turning_points(diagram, mechanism, actuation="all", *, tol: float = 1e-8):
+    """Turning points of actuated joints along the path (``dtheta_a/ds = 0``, ``dlam/ds != 0``).
+
+    Inside branches they are located by
+    :meth:`continuation.Branch.turning_points` (refined on re-expanded
+    series); at branch ends (bifurcation points, where branches stop) from the
+    end tangent of the segment polynomial: ``|dtheta_a/ds| <= tol`` with
+    ``|dlam/ds| > sqrt(tol)``.
+
+    Parameters
+    ----------
+    diagram : continuation.Diagram
+    mechanism : models.Mechanism
+    actuation : str or sequence
+        As in :func:`design.actuation.actuation_choices`.
+    tol : float
+        Threshold on the unit tangent's actuated component at branch ends.
+
+    Returns
+    -------
+    list of SingularPoint
+        ``kind = "turning point"``, one per (actuation, point), with the
+        stationary actuated ``joints``; ``info["all_actuated"]`` is true where
+        every actuated joint is stationary, i.e. where the path direction is a
+        parallel-singular motion (``[R_p R_X] (dp, dX) = 0`` with ``dX != 0``);
+        points where several branches end are reported once with their branches.
+    """
+    acts = actuation_choices(mechanism, actuation)
+    names = tuple(mechanism.joint_names)
+    if tuple(diagram.names[:-1]) != names:
+        raise InputError(f"the diagram's unknowns {tuple(diagram.names)} are not the joints "
+                         f"of {type(mechanism).__name__} {names}")
+    # per joint: (branch id, s, U, how) with "how" = "series" (interior) or "branch end"
+    per_joint: dict[int, list] = {}
+    for j in sorted({j for a in acts for j in a.actuated}):
+        found = []
+        for b in diagram.branches:
+            if not b.branch.segments or b.kind != "regular":
+                continue
+            s_min = _connector_length(diagram, b)
+            for p in b.branch.turning_points(j):
+                if p.s > s_min and p.info.get("converged", True) and \
+                        abs(p.tangent[-1]) > math.sqrt(tol) and _changes_sign(b, p.s, j):
+                    found.append((b.id, float(p.s), p.U, "series"))
+            for end in (0, 1):
+                t = _end_tangent(b, end)
+                if abs(t[j]) <= tol and abs(t[-1]) > math.sqrt(tol):
+                    s = 0.0 if end == 0 else b.branch.length
+                    found.append((b.id, s, b.states(s), "branch end"))
+        per_joint[j] = found
+    out = []
+    for a in acts:
+        # the actuated joints stationary at one point of one branch
+        merged: list = []  # [bid, s, U, how, joints]
+        for j in a.actuated:
+            for bid, s, U, how in per_joint[j]:
+                for g in merged:
+                    if g[0] == bid and g[3] == how and \
+                            np.max(np.abs(diagram.wrap(U - g[2]))) <= 1e-7:
+                        g[4].add(names[j])
+                        break
+                else:
+                    merged.append([bid, s, np.asarray(U, float), how, {names[j]}])
+        # one row per point and set of joints: branch ends at a diagram point together
+        rows: list = []  # [bids, s, U, how, joints]
+        for bid, s, U, how, joints in merged:
+            joints = tuple(nm for nm in a.joints if nm in joints)
+            if how == "branch end":
+                P = diagram.find_point(U, 1e-7)
+                if P is not None:
+                    U = P.U.copy()
+                for r in rows:
+                    if r[3] == how and r[4] == joints and \
+                            np.max(np.abs(diagram.wrap(U - r[2]))) <= 1e-7:
+                        r[0].append(bid)
+                        break
+                else:
+                    rows.append([[bid], s, U, how, joints])
+            else:
+                rows.append([[bid], s, U, how, joints])
+        for bids, s, U, how, joints in rows:
+            what = "turning point (series)" if how == "series" else "branch end tangent"
+            out.append(SingularPoint(
+                "turning point", a.label, tuple(bids), float(s), U, 0,
+                f"{what}: {','.join(joints)} stationary", joints=joints,
+                info={"all_actuated": len(joints) == len(a.joints)}))
+    return sorted(out, key=lambda p: (p.actuation, p.branches[0], p.s))
+
+
+def one_sided_slopes(diagram, U, *, tol: float = 1e-7):
+    """``dtheta_j/dlam`` of every joint on every branch leaving the point ``U``.
+
+    The slopes are read from the derivative of the segment polynomial at the
+    branch end that lies on ``U`` (``dtheta/dlam = (dtheta/ds) / (dlam/ds)``),
+    or on both sides of an interior point of a branch. A fold (``dlam/ds = 0``)
+    gives ``inf`` (signed by ``dtheta/ds``).
+
+    Parameters
+    ----------
+    diagram : continuation.Diagram
+    U : array_like, shape (n + 1,)
+    tol : float
+        Max-norm distance (modulo periods) for a branch end or sample to be at ``U``.
+
+    Returns
+    -------
+    list of dict
+        Keys ``branch``, ``side`` (``"+"`` if ``lam`` increases when leaving
+        ``U`` along the branch, ``"-"`` if it decreases, ``"0"`` at a fold),
+        ``dlam_ds`` (leaving), and ``slopes``: ``{joint name: dtheta/dlam}``.
+    """
+    U = np.asarray(U, dtype=float)
+    names = diagram.names
+    rows = []
+
+    def row(bid, t_leave):
+        dl = float(t_leave[-1])
+        if abs(dl) <= 1e-14:
+            side = "0"
+            sl = {nm: (math.copysign(math.inf, t_leave[k]) if t_leave[k] != 0 else math.nan)
+                  for k, nm in enumerate(names[:-1])}
+        else:
+            side = "+" if dl > 0 else "-"
+            sl = {nm: float(t_leave[k] / dl) for k, nm in enumerate(names[:-1])}
+        rows.append({"branch": bid, "side": side, "dlam_ds": dl, "slopes": sl})
+
+    for b in diagram.branches:
+        if not b.branch.segments:
+            continue
+        L = b.branch.length
+        at_start = np.max(np.abs(diagram.wrap(b.states(0.0) - U))) <= tol
+        at_end = np.max(np.abs(diagram.wrap(b.states(L) - U))) <= tol
+        if at_start:
+            row(b.id, _end_tangent(b, 0))
+        if at_end:
+            row(b.id, -_end_tangent(b, 1))
+        if not (at_start or at_end) and b.kind == "regular":
+            for p in b.branch.special_points:
+                if np.max(np.abs(diagram.wrap(p.U - U))) <= tol:
+                    t = p.tangent / np.linalg.norm(p.tangent)
+                    row(b.id, t)
+                    row(b.id, -t)
+                    break
+    return rows
+
+
+def amplification(diagram, branch: int, s, joint: str):
+    """Local amplification ``|dlam/dtheta|`` of a joint along a branch.
+
+    Parameters
+    ----------
+    diagram : continuation.Diagram
+    branch : int
+        Diagram branch id.
+    s : float or array_like
+        Arc-length(s) on it.
+    joint : str
+        Joint name.
+
+    Returns
+    -------
+    float or ndarray
+        ``|dlam/ds| / |dtheta/ds|`` from the segment polynomial's derivative
+        (``inf`` where the joint is stationary).
+    """
+    if joint not in diagram.names[:-1]:
+        raise InputError(f"unknown joint {joint!r}: the joints are "
+                         f"{', '.join(diagram.names[:-1])}")
+    if isinstance(branch, bool) or not isinstance(branch, (int, np.integer)) or \
+            not 0 <= branch < len(diagram.branches):
+        raise InputError(f"`branch` must be a branch id in [0, {len(diagram.branches) - 1}], "
+                         f"got {branch!r}")
+    b = diagram.branches[branch]
+    j = diagram.names.index(joint)
+    s_arr = np.atleast_1d(np.asarray(s, dtype=float))
+    L = b.branch.length
+    if np.any(~np.isfinite(s_arr)) or np.any(s_arr < 0) or np.any(s_arr > L):
+        raise InputError(f"`s` must lie in [0, {L:.6g}] on branch {branch}, got {s}")
+    d = _derivative(b, s_arr)
+    with np.errstate(divide="ignore"):
+        out = np.abs(d[:, -1]) / np.abs(d[:, j])
+    return out[0] if np.ndim(s) == 0 else out
+
+
+def amplification_exponent(diagram, branch: int, end: int, joint: str, *,
+                           s_range=None, n: int = 12):
+    """Power law of the amplification near a branch end: ``|dlam/dtheta| ~ C |lam - lam*|^p``.
+
+    ``p`` and ``C`` are fitted (least squares in log-log) on ``n`` points at
+    geometrically spaced arc-lengths from the end, read from the segment
+    polynomials.
+
+    Parameters
+    ----------
+    diagram : continuation.Diagram
+    branch : int
+    end : {0, 1}
+        The branch start (0) or end (1), where ``lam* = lam(end)``.
+    joint : str
+    s_range : (float, float), optional
+        Distances in arc-length from the end (default: from ``20 delta``
+        (``delta`` the diagram's branch-switching distance) or ``1e-3`` of the
+        branch length, to ``5 %`` of it).
+    n : int
+        Number of fitted points (>= 3).
+
+    Returns
+    -------
+    dict
+        ``exponent`` ``p``, ``coefficient`` ``C``, ``residual`` (max
+        deviation of the log fit), ``dlam`` and ``amplification`` (the fitted
+        samples).
+    """
+    if end not in (0, 1):
+        raise InputError(f"`end` must be 0 (start) or 1 (end), got {end!r}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 3:
+        raise InputError(f"`n` must be an integer >= 3, got {n!r}")
+    b = diagram.branches[branch]
+    L = b.branch.length
+    if s_range is None:
+        delta = float(diagram.meta.get("delta", 1e-3) or 1e-3)
+        s_range = (max(20.0 * delta, 1e-3 * L), 0.05 * L)
+    lo, hi = (float(x) for x in s_range)
+    if not 0 < lo < hi <= L:
+        raise InputError(f"`s_range` must satisfy 0 < lo < hi <= {L:.6g}, got {s_range}")
+    ds = np.geomspace(lo, hi, int(n))
+    s = ds if end == 0 else L - ds
+    lam_star = float(b.states(0.0 if end == 0 else L)[-1])
+    dlam = np.abs(b.states(s)[:, -1] - lam_star)
+    A = amplification(diagram, branch, s, joint)
+    ok = np.isfinite(A) & (A > 0) & (dlam > 0)
+    if ok.sum() < 3:
+        raise NumericalError(f"the amplification of {joint} near the end of branch {branch} "
+                             f"cannot be fitted (stationary or constant lam)")
+    x, y = np.log(dlam[ok]), np.log(A[ok])
+    p, c = np.polyfit(x, y, 1)
+    res = float(np.max(np.abs(y - (p * x + c))))
+    return {"exponent": float(p), "coefficient": float(np.exp(c)), "residual": res,
+            "dlam": dlam, "amplification": A}
