@@ -89,7 +89,9 @@ class SingularPoint:
         Rank deficiency of the singular matrix at ``U`` (``0`` for a turning
         point that is not a rank loss at the end point's accuracy).
     detected_by : str
-        ``"sign change"``, ``"branch end"``, ``"turning point of t11"``, ...
+        ``"sign change"``, ``"branch end"``, ``"whole branch"`` (singular at
+        every sample of the branch: an architectural singularity; ``U`` is a
+        point in its middle), ``"turning point (series): t11 stationary"``, ...
     joints : tuple of str
         For a turning point, the stationary actuated joint(s).
     info : dict
@@ -338,14 +340,31 @@ def _locate_sign_changes(jac, b, problem, det_fn, ratio_fn, s_min=0.0):
         if problem is not None and b.kind == "regular":
             try:
                 cur = _Curve(problem, b, s_star)
-                lo, hi = cur.sigma(s[i]), cur.sigma(s[i + 1])
                 fe = lambda x: float(det_fn(cur.point(x)[None])[0])  # noqa: E731
-                flo, fhi = fe(lo), fe(hi)
-                if np.sign(flo) != np.sign(fhi):
-                    sig = brentq(fe, lo, hi, xtol=1e-16, rtol=1e-15, maxiter=200)
-                    U = cur.point(sig)
-                    s_star = s_star + sig
-                    refined = True
+                half = max(abs(cur.sigma(s[i])), abs(cur.sigma(s[i + 1])))
+                L = b.branch.length
+                artifact = True
+                for k in (1.0, 3.0, 9.0):  # widen: the polynomial may be off the curve
+                    lo = max(-k * half, -s_star)
+                    hi = min(k * half, L - s_star)
+                    try:
+                        flo, fhi = fe(lo), fe(hi)
+                    except (NumericalError, np.linalg.LinAlgError):
+                        if k == 1.0:
+                            raise  # nothing checked: keep the polynomial's root
+                        break      # checked on [-half, half] already: no zero there
+                    if np.sign(flo) != np.sign(fhi):
+                        sig = brentq(fe, lo, hi, xtol=1e-16, rtol=1e-15, maxiter=200)
+                        U = cur.point(sig)
+                        s_star = s_star + sig
+                        refined = True
+                        artifact = False
+                        break
+                if artifact:
+                    # no sign change on the exact solution curve: the sign change
+                    # came from the polynomial's error (coarse eps near a singular
+                    # point), not from the mechanism
+                    continue
             except (NumericalError, np.linalg.LinAlgError, ValueError):
                 refined = False
         out.append((float(s_star), np.asarray(U, float), refined))
@@ -430,6 +449,17 @@ def find_singularities(diagram, mechanism, path, actuation="all", *, serial=True
         ends = []
         for b in diagram.branches:
             if not b.branch.segments:
+                continue
+            s_all = _branch_samples(b)
+            s_all = s_all[s_all >= _connector_length(diagram, b)]
+            if s_all.size and np.max(ratio_fn(b.states(s_all))) <= _END_RATIO:
+                # singular along the whole branch (architectural, e.g. a self-motion)
+                s_mid = float(s_all[s_all.size // 2])
+                U = b.states(s_mid)
+                out.append(SingularPoint(kind, label, (b.id,), s_mid, U,
+                                         jac.corank(U, act, which), "whole branch",
+                                         info={"ratio": float(np.max(ratio_fn(
+                                             b.states(s_all)))), "refined": False}))
                 continue
             for s, U, refined in _locate_sign_changes(jac, b, problem, det_fn, ratio_fn,
                                                          _connector_length(diagram, b)):
