@@ -7,12 +7,13 @@ maps, flexure sizing and the optimisation objective. Built on :mod:`models` and
 """
 
 from .actuation import Actuation, actuation_choices, actuation_groups, make_actuation
+from .metrics import Metrics, evaluate, markdown_table
 from .singularities import (ConstraintJacobians, SingularPoint, actuated_turning_points,
                             amplification, amplification_exponent, find_singularities,
                             one_sided_slopes)
 
 __all__ = [
-    "Actuation", "ConstraintJacobians", "SingularPoint", "actuated_turning_points",
+    "Actuation", "ConstraintJacobians", "Metrics", "SingularPoint", "actuated_turning_points",
     "actuation_choices", "actuation_groups", "amplification", "amplification_exponent",
-    "find_singularities", "make_actuation", "one_sided_slopes",
+    "evaluate", "find_singularities", "make_actuation", "markdown_table", "one_sided_slopes",
 ]

@@ -62,6 +62,7 @@ _NODES = 12          # samples per Taylor segment (Chebyshev-Lobatto)
 _END_RATIO = 1e-8    # normalised determinant under which a branch end is singular
 _RANK_RTOL = 1e-7    # relative singular value under which a direction is in the kernel
 _NOISE = 1e-12       # normalised determinant under which its computed sign is not trusted
+_WHOLE_RATIO = 1e-6  # ... under which at every sample a branch is singular as a whole
 
 
 @dataclass(frozen=True)
@@ -452,7 +453,7 @@ def find_singularities(diagram, mechanism, path, actuation="all", *, serial=True
                 continue
             s_all = _branch_samples(b)
             s_all = s_all[s_all >= _connector_length(diagram, b)]
-            if s_all.size and np.max(ratio_fn(b.states(s_all))) <= _END_RATIO:
+            if s_all.size and np.max(ratio_fn(b.states(s_all))) <= _WHOLE_RATIO:
                 # singular along the whole branch (architectural, e.g. a self-motion)
                 s_mid = float(s_all[s_all.size // 2])
                 U = b.states(s_mid)

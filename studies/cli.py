@@ -225,6 +225,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .diagram_cli import add_diagram_parser
     add_diagram_parser(sub)
+    from .metrics_cli import add_metrics_parser
+    add_metrics_parser(sub)
     return parser
 
 
