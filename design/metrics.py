@@ -1,6 +1,7 @@
 """Design metrics of a mechanism on a path, per actuation choice, as tables.
 
-:func:`evaluate` turns a bifurcation diagram into three pandas tables:
+:func:`evaluate` turns a bifurcation diagram into pandas tables (and a fourth,
+``ranges``: branch lengths and joint ranges of motion, see :class:`Metrics`):
 
 * ``points`` -- one row per special point: ``fold`` and ``bifurcation``
   (from the diagram; actuation-independent), ``serial singularity`` (a zero
@@ -66,6 +67,13 @@ class Metrics:
     ----------
     points, slopes, actuation : pandas.DataFrame
         The tables described in the module notes.
+    ranges : pandas.DataFrame
+        One row per branch: ``branch, kind, length`` (arc-length), ``lam_lo,
+        lam_hi``, ``window`` (``"branch"``, or ``"one period"`` when the branch
+        covers a whole period of a periodic ``lam``: the ranges are then those
+        of one gyration from the branch start), the range of motion
+        (max - min along the branch, no wrapping) of every joint, and
+        ``total`` (their sum).
     singular_points : list of design.singularities.SingularPoint
         Everything located (parallel, serial, turning points).
     meta : dict
@@ -75,6 +83,7 @@ class Metrics:
     points: object
     slopes: object
     actuation: object
+    ranges: object = None
     singular_points: list = field(default_factory=list)
     meta: dict = field(default_factory=dict)
 
@@ -84,15 +93,15 @@ class Metrics:
             return [{k: _json_value(v) for k, v in row.items()} for row in df.to_dict("records")]
         return {"format": "flexkin-metrics/1", "meta": _json_value(self.meta),
                 "points": records(self.points), "slopes": records(self.slopes),
-                "actuation": records(self.actuation)}
+                "actuation": records(self.actuation), "ranges": records(self.ranges)}
 
     def save(self, out) -> list:
-        """Write ``points``, ``slopes``, ``actuation`` as ``.csv`` and ``.md`` and all as
+        """Write ``points``, ``slopes``, ``actuation``, ``ranges`` as ``.csv`` and ``.md`` and all as
         ``metrics.json`` in the directory ``out`` (created); returns the files."""
         out = FsPath(out)
         out.mkdir(parents=True, exist_ok=True)
         files = []
-        for name in ("points", "slopes", "actuation"):
+        for name in ("points", "slopes", "actuation", "ranges"):
             df = getattr(self, name)
             f = out / f"{name}.csv"
             df.to_csv(f, index=False)
@@ -576,7 +585,59 @@ def evaluate(diagram, mechanism, path, *, actuation="all", work=None, stroke=Non
             "criterion": criterion if isinstance(criterion, str) else
             getattr(criterion, "__name__", "user function"),
             "amplification": "|dlam/ds| / max over actuated joints |dtheta/ds|"}
-    return Metrics(points, slopes, table, sing + tps, meta)
+    return Metrics(points, slopes, table, _ranges(diagram, names), sing + tps, meta)
+
+
+def _exact_ranges(b, s_end, n_joints):
+    """max - min of every joint on ``[0, s_end]`` of a branch: samples plus the joint's
+    extrema (sign changes of ``dU_j/ds`` on the segment polynomials, by Brent's method)."""
+    from scipy.optimize import brentq
+    S = _branch_samples_all(b)
+    S = np.unique(np.append(S[S <= s_end], s_end))
+    U = b.states(S)
+    D = _derivative(b, S)
+    lo, hi = U.min(axis=0), U.max(axis=0)
+    for j in range(n_joints):
+        for i in np.flatnonzero(D[:-1, j] * D[1:, j] < 0):
+            x = brentq(lambda t: float(_derivative(b, np.array([t]))[0, j]), S[i], S[i + 1],
+                       xtol=1e-15)
+            v = float(b.states(x)[j])
+            lo[j], hi[j] = min(lo[j], v), max(hi[j], v)
+    return (hi - lo)[:n_joints]
+
+
+def _ranges(diagram, names, n=2001):
+    """The ``ranges`` table (see :class:`Metrics`)."""
+    import pandas as pd
+
+    period = float(diagram.periods[-1]) if diagram.periods.size else 0.0
+    rows = []
+    for b in diagram.branches:
+        if not b.branch.segments:
+            continue
+        s = np.linspace(0.0, b.branch.length, n)
+        U = b.states(s)
+        lam = U[:, -1]
+        window = "branch"
+        if period > 0 and np.ptp(lam) >= period * (1.0 - 1e-9):
+            # one gyration from the branch start: up to the first |lam - lam0| = period
+            # (a closed branch covering exactly one period is that window itself)
+            window = "one period"
+            far = np.abs(lam - lam[0]) >= period
+            if far.any():
+                k = int(np.argmax(far))
+                from scipy.optimize import brentq
+                f = lambda x: abs(float(b.states(x)[-1]) - lam[0]) - period  # noqa: E731
+                s_end = brentq(f, s[k - 1], s[k], xtol=1e-13) if k > 0 else s[k]
+                s = np.linspace(0.0, s_end, n)
+        r = {"branch": int(b.id), "kind": b.kind, "length": float(b.branch.length),
+             "lam_lo": float(lam.min()), "lam_hi": float(lam.max()), "window": window}
+        rng = _exact_ranges(b, float(s[-1]), len(names))
+        r.update({nm: float(v) for nm, v in zip(names, rng)})
+        r["total"] = float(np.sum(rng))
+        rows.append(r)
+    return pd.DataFrame(rows, columns=["branch", "kind", "length", "lam_lo", "lam_hi", "window",
+                                       *names, "total"])
 
 
 def _finite(name, v):

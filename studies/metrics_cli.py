@@ -8,6 +8,7 @@ and writes
 * ``DIR/slopes.csv``, ``DIR/slopes.md`` -- one-sided joint slopes at them;
 * ``DIR/actuation.csv``, ``DIR/actuation.md`` -- amplification, stroke, actuator
   range and rank per actuation choice and branch at the working point;
+* ``DIR/ranges.csv``, ``DIR/ranges.md`` -- branch lengths and joint ranges of motion;
 * ``DIR/metrics.json`` -- all of it, with the command line;
 * ``DIR/metrics.png`` -- the diagram of the actuated joints of the first
   choice, its parallel singularities marked.
@@ -59,7 +60,8 @@ def add_metrics_parser(sub) -> argparse.ArgumentParser:
         "metrics", help="design metrics per actuation choice from the bifurcation diagram",
         description="Explore the bifurcation diagram of MODEL along a path (as 'flexkin\n"
                     "diagram'), classify its singularities per actuation choice and write\n"
-                    "DIR/points, DIR/slopes, DIR/actuation (.csv and .md), DIR/metrics.json\n"
+                    "DIR/points, DIR/slopes, DIR/actuation, DIR/ranges (.csv and .md),\n"
+                    "DIR/metrics.json "
                     "and DIR/metrics.png.",
         epilog=METRICS_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     d.add_argument("model", metavar="MODEL", nargs="?", default="three-us",

@@ -196,7 +196,8 @@ def test_save_and_json(tmp_path):
     files = M.save(tmp_path)
     names = sorted(f.name for f in files)
     assert names == sorted(["points.csv", "points.md", "slopes.csv", "slopes.md",
-                            "actuation.csv", "actuation.md", "metrics.json"])
+                            "actuation.csv", "actuation.md", "ranges.csv", "ranges.md",
+                            "metrics.json"])
     d = json.loads((tmp_path / "metrics.json").read_text())
     assert len(d["points"]) == len(M.points) and d["format"] == "flexkin-metrics/1"
     assert pd.read_csv(tmp_path / "actuation.csv").shape[0] == len(M.actuation)
@@ -234,3 +235,26 @@ def test_cli_metrics(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "best" in text and "t11,t12,t13" in text
     assert main(["metrics", "--work", "30", "--out", str(out), "-q", "--no-png"]) == 2
+
+
+def test_ranges_table():
+    m, path, dg, M = vertical_metrics()
+    r = M.ranges.set_index("branch").loc[0]
+    assert r["window"] == "branch"
+    assert r["length"] == pytest.approx(dg.branches[0].branch.length, rel=1e-15)
+    # branch 0: up plus_zero from z = 5 to the fold, down plus_pi to the planar (pi, 0)
+    assert r["t21"] == pytest.approx(np.pi / 2, abs=1e-8)
+    assert r["t11"] == pytest.approx(np.pi - float(plus_zero(mp.mpf(5))[0]), abs=1e-8)
+    assert r["total"] == pytest.approx(3 * (r["t11"] + r["t21"]), rel=1e-8)
+    # a crank-rocker: one period of the crank; the rocker swings between its
+    # extremes cos t4 = ((a +- b)^2 - d^2 - c^2) / (2 d c)
+    fb = FourBar(2.0, 7.0, 8.0, 6.0)
+    t3, t4 = (float(x) for x in fb.freudenstein(0.3, 1))
+    dg4 = explore(fb.problem(), [t3, t4], 0.3, eps=1e-10)
+    M4 = evaluate(dg4, fb, crank_path(), work=0.3)
+    (row,) = M4.ranges.to_dict("records")
+    a, b, c, d = fb.a, fb.b, fb.c, fb.d
+    swing = abs(np.arccos(((a + b) ** 2 - d * d - c * c) / (2 * d * c))
+                - np.arccos(((a - b) ** 2 - d * d - c * c) / (2 * d * c)))
+    assert row["window"] == "one period"
+    assert row["t4"] == pytest.approx(swing, abs=1e-8)
