@@ -35,7 +35,9 @@ singularity or bifurcation point strictly inside the stroke), ``"actuator
 range"`` (smallest actuator range for the stroke, same feasibility), or a
 function ``row -> score`` (larger is better) of the row as a dict. Rows that
 are not feasible (a flag, or a singularity inside the stroke) rank after all
-feasible ones.
+feasible ones; ties are broken by the smaller actuator range, and rows still
+equal (to 12 significant digits) share a rank. Choices are ranked among the
+rows of the same working configuration (branch and crossing ``s_work``).
 """
 
 from __future__ import annotations
@@ -573,9 +575,17 @@ def evaluate(diagram, mechanism, path, *, actuation="all", work=None, stroke=Non
             score = grp["amplification"].astype(float)
         else:
             score = -grp["actuator_range"].astype(float)
-        key = sorted(grp.index, key=lambda i: (not bool(feas[i]), -score[i]))
-        for r, i in enumerate(key, start=1):
-            table.loc[i, "rank"] = r
+        # feasible first, then the score (larger better), then the smaller actuator
+        # range; equal keys (to 12 significant digits) share a rank
+        def key(i):
+            return (not bool(feas[i]), -float(f"{score[i]:.12g}"),
+                    float(f"{grp.loc[i, 'actuator_range']:.12g}"))
+        order = sorted(grp.index, key=key)
+        rank, prev = 0, None
+        for pos, i in enumerate(order, start=1):
+            if key(i) != prev:
+                rank, prev = pos, key(i)
+            table.loc[i, "rank"] = rank
     table = table[["actuation", "branch", "s_work", "working_lam", "amplification",
                    "stroke_lo", "stroke_hi", "stroke_ends", "actuator_range", "stroke_ratio",
                    "n_parallel_singularities", "n_bifurcations_in_stroke", "flag", "rank"]]

@@ -113,7 +113,8 @@ def test_actuation_rows_at_the_working_point():
     assert "fold" in r["stroke_ends"]
     # ranking: largest amplification wins at this working configuration
     assert rows.loc["t11,t12,t13", "rank"] == 1
-    assert sorted(rows["rank"]) == list(range(1, 9))
+    # the seven others tie: amplification |dz/dt2| and the same actuator range
+    assert sorted(rows["rank"]) == [1] + [2] * 7
 
 
 def test_given_stroke_and_flags():
