@@ -395,6 +395,15 @@ def evaluate(diagram, mechanism, path, *, actuation="all", work=None, stroke=Non
     InputError
         Bad actuation choice, a working point no branch reaches, a stroke not
         containing it, an unknown criterion.
+
+    Notes
+    -----
+    A stroke is followed along one branch from the working point; it does not
+    continue through a branch end, so at the diagram's start point (where two
+    branches leave in opposite directions, or a closed branch starts and ends)
+    each row's stroke is one-sided, and a stroke on a closed branch does not
+    wrap through its start. Stroke ends are compared with ``lam`` as traced
+    (not modulo a period).
     """
     import pandas as pd
 

@@ -24,9 +24,16 @@ determinants are scalar functions of the arc-length ``s``: they are sampled on
 each Taylor segment, their sign changes bracketed and located by Brent's
 method on the segment polynomials, then refined on the exact solution curve
 (Newton on ``R(U) = 0``, ``t . (U - U_ref) = sigma`` for each trial
-``sigma``), so that the located ``lam`` is exact to ~1e-12. Zeros at a branch
-end (a bifurcation point where branches stop) are recognised from the
-normalised determinant there.
+``sigma``), so that the located ``lam`` is exact to ~1e-12; a sign change
+of the polynomials that the exact curve does not confirm (the bracket widened
+up to 9 times) is an artifact of the series error and is dropped. Signs are
+trusted only where the normalised determinant ``|det| / prod ||columns||``
+exceeds 1e-12. Zeros at a branch end (a bifurcation point where branches
+stop) are recognised from the normalised determinant there (<= 1e-8); a
+branch on which it stays below 1e-6 everywhere is singular as a whole
+(architectural, e.g. a self-motion) and reported once. The first ``delta``
+of a branch leaving a bifurcation point (the Hermite bridge of
+:func:`continuation.explore`, not a solution) is skipped.
 
 The path-restricted view of the seed paper (Section 4.2): along a path, an
 actuated joint with a vertical tangent, ``dtheta_a/ds = 0`` while
@@ -39,7 +46,10 @@ Notes
 -----
 A zero of a determinant that does not change sign inside a branch (a double
 zero, non-generic) is not located; two sign changes closer than the sample
-spacing (12 points per Taylor segment) are missed.
+spacing (12 points per Taylor segment) are missed. At the 3-US planar
+configuration (z = 0 on the vertical path) every branch ends at a multiple
+bifurcation point where ``[R_p R_X]`` has corank 3 for every actuation
+choice: it is found as a branch-end zero.
 """
 
 from __future__ import annotations

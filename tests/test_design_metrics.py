@@ -259,3 +259,20 @@ def test_ranges_table():
                 - np.arccos(((a - b) ** 2 - d * d - c * c) / (2 * d * c)))
     assert row["window"] == "one period"
     assert row["t4"] == pytest.approx(swing, abs=1e-8)
+
+
+def test_stroke_across_a_toggle_counts_the_parallel_singularity():
+    """Four-bar, rocker driving, a stroke of the crank across the toggle t2 = 1.0579:
+    the row counts one parallel singularity inside the stroke (and is not feasible)."""
+    fb = FourBar(2.0, 7.0, 8.0, 6.0)
+    t3, t4 = (float(x) for x in fb.freudenstein(0.3, 1))
+    dg = explore(fb.problem(), [t3, t4], 0.3, eps=1e-10)
+    tog = fb.toggle_positions()
+    assert len([t for t in tog if 0.5 < t < 1.2]) == 1
+    M = evaluate(dg, fb, crank_path(), work=0.8, stroke=(0.5, 1.2))
+    (row,) = M.actuation.to_dict("records")
+    assert row["flag"] == "" and row["n_parallel_singularities"] == 1
+    assert row["stroke_lo"] == pytest.approx(0.5, abs=1e-10)
+    assert row["stroke_hi"] == pytest.approx(1.2, abs=1e-10)
+    M2 = evaluate(dg, fb, crank_path(), work=0.8, stroke=(0.5, 1.0))
+    assert M2.actuation["n_parallel_singularities"].tolist() == [0]
