@@ -574,7 +574,7 @@ def evaluate(diagram, mechanism, path, *, actuation="all", work=None, stroke=Non
                 "n_parallel_singularities": n_par, "n_bifurcations_in_stroke": n_bif,
                 "flag": flag})
     table = pd.DataFrame(arows)
-    table["rank"] = 0
+    ranks: dict = {}
     for _, grp in table.groupby(["branch", "s_work"], sort=False):
         feas = (grp["flag"] == "") & (grp["n_parallel_singularities"] == 0) & \
             (grp["n_bifurcations_in_stroke"] == 0)
@@ -594,7 +594,8 @@ def evaluate(diagram, mechanism, path, *, actuation="all", work=None, stroke=Non
         for pos, i in enumerate(order, start=1):
             if key(i) != prev:
                 rank, prev = pos, key(i)
-            table.loc[i, "rank"] = rank
+            ranks[i] = rank
+    table["rank"] = [int(ranks[i]) for i in table.index]
     table = table[["actuation", "branch", "s_work", "working_lam", "amplification",
                    "stroke_lo", "stroke_hi", "stroke_ends", "actuator_range", "stroke_ratio",
                    "n_parallel_singularities", "n_bifurcations_in_stroke", "flag", "rank"]]

@@ -305,12 +305,13 @@ class _Curve:
         self.U_ref = b.branch(s_ref)
         self.t = b.branch.tangent(s_ref)
 
-    def sigma(self, s):
-        return float(self.t @ (self.b.branch(s) - self.U_ref))
+    def sigma(self, U):
+        """Coordinate of a point ``U`` along the tangent (``t . (U - U_ref)``)."""
+        return float(self.t @ (U - self.U_ref))
 
     def point(self, sigma):
-        U = self.b.branch(np.clip(self.s_ref + sigma, 0.0, self.b.branch.length)).copy()
         t = self.t
+        U = self.U_ref + sigma * t  # linear predictor, corrected by bordered Newton
         for _ in range(30):
             r, J = self.problem.jacobian_U(U)
             F = np.append(r, t @ (U - self.U_ref) - sigma)
@@ -325,34 +326,31 @@ class _Curve:
         return U
 
 
-def _locate_sign_changes(jac, b, problem, det_fn, ratio_fn, s_min=0.0):
+def _locate_sign_changes(b, problem, det_fn, s, U_s, g, ok):
     """Zeros of ``det_fn(U)`` (signed) by sign changes along a diagram branch.
 
-    A sign change counts only between samples whose normalised determinant
-    exceeds the round-off floor ``_NOISE`` (near a degenerate zero, as at a
-    bifurcation point where branches end, the computed sign is noise).
+    ``s``, ``U_s``: the samples and their states; ``g``: the determinant there;
+    ``ok``: where its sign is trusted (normalised determinant above the
+    round-off floor ``_NOISE``: near a degenerate zero, as at a bifurcation
+    point where branches end, the computed sign is noise).
 
     Returns a list of ``(s, U, refined)``."""
-    s = _branch_samples(b)
-    s = s[s >= s_min]
     if s.size < 2:
         return []
-    U_s = b.states(s)
-    g = det_fn(U_s)
-    ok = ratio_fn(U_s) >= _NOISE
     out = []
     for i in range(s.size - 1):
         if not (ok[i] and ok[i + 1]) or np.sign(g[i]) == np.sign(g[i + 1]):
             continue
-        f = lambda x: float(det_fn(b.states(np.array([x])))[0])  # noqa: E731
-        s_star = brentq(f, s[i], s[i + 1], xtol=1e-15, rtol=1e-15, maxiter=200)
-        U = b.states(s_star)
+        # first guess: linear interpolation of the determinant between the samples
+        w = g[i] / (g[i] - g[i + 1])
+        s_star = float(s[i] + w * (s[i + 1] - s[i]))
         refined = False
+        U = None
         if problem is not None and b.kind == "regular":
             try:
                 cur = _Curve(problem, b, s_star)
                 fe = lambda x: float(det_fn(cur.point(x)[None])[0])  # noqa: E731
-                half = max(abs(cur.sigma(s[i])), abs(cur.sigma(s[i + 1])))
+                half = max(abs(cur.sigma(U_s[i])), abs(cur.sigma(U_s[i + 1])))
                 L = b.branch.length
                 artifact = True
                 for k in (1.0, 3.0, 9.0):  # widen: the polynomial may be off the curve
@@ -378,18 +376,11 @@ def _locate_sign_changes(jac, b, problem, det_fn, ratio_fn, s_min=0.0):
                     continue
             except (NumericalError, np.linalg.LinAlgError, ValueError):
                 refined = False
+        if U is None:  # no exact curve to refine on: the root of the polynomials
+            f = lambda x: float(det_fn(b.states(np.array([x])))[0])  # noqa: E731
+            s_star = brentq(f, s[i], s[i + 1], xtol=1e-15, rtol=1e-15, maxiter=200)
+            U = b.states(s_star)
         out.append((float(s_star), np.asarray(U, float), refined))
-    return out
-
-
-def _end_zeros(b, ratio_fn):
-    """Branch ends where the normalised determinant vanishes: ``[(end, s, U)]``."""
-    out = []
-    L = b.branch.length
-    for end, s in ((0, 0.0), (1, L)):
-        U = b.states(s)
-        if ratio_fn(U[None])[0] <= _END_RATIO:
-            out.append((end, s, U))
     return out
 
 
@@ -435,51 +426,52 @@ def find_singularities(diagram, mechanism, path, actuation="all", *, serial=True
     jobs = [("parallel singularity", a, "parallel") for a in acts]
     if serial:
         jobs.append(("serial singularity", acts[0], "serial"))
-    cache: dict = {}
 
-    def stacked(U):
-        key = U.tobytes()
-        M = cache.get(key)
-        if M is None:
-            M = jac.stacked(U)
-            if len(cache) < 200000:
-                cache[key] = M
-        return M
+    # per branch, once for every job: the samples, their states and [R_u R_X] there
+    data = []
+    for b in diagram.branches:
+        if not b.branch.segments:
+            continue
+        s_min = _connector_length(diagram, b)
+        s_all = _branch_samples(b)
+        s_all = s_all[s_all >= s_min]
+        U_all = b.states(s_all)
+        L = b.branch.length
+        U_end = np.stack([b.states(0.0), b.states(L)])
+        data.append((b, s_min, s_all, U_all, jac.stacked(U_all), U_end, jac.stacked(U_end)))
 
     out = []
     for kind, act, which in jobs:
         cols = jac.columns(act, which)
 
         def det_fn(U):
-            return np.linalg.det(stacked(np.atleast_2d(U))[:, :, cols])
+            return np.linalg.det(jac.stacked(np.atleast_2d(U))[:, :, cols])
 
         def ratio_fn(U):
-            return _det_ratio(stacked(np.atleast_2d(U))[:, :, cols])[1]
+            return _det_ratio(jac.stacked(np.atleast_2d(U))[:, :, cols])[1]
 
         label = act.label if which == "parallel" else ""
         ends = []
-        for b in diagram.branches:
-            if not b.branch.segments:
-                continue
-            s_all = _branch_samples(b)
-            s_all = s_all[s_all >= _connector_length(diagram, b)]
-            if s_all.size and np.max(ratio_fn(b.states(s_all))) <= _WHOLE_RATIO:
+        for b, s_min, s_all, U_all, M_all, U_end, M_end in data:
+            det_all, ratio_all = _det_ratio(M_all[:, :, cols])
+            if s_all.size and np.max(ratio_all) <= _WHOLE_RATIO:
                 # singular along the whole branch (architectural, e.g. a self-motion)
-                s_mid = float(s_all[s_all.size // 2])
-                U = b.states(s_mid)
-                out.append(SingularPoint(kind, label, (b.id,), s_mid, U,
-                                         jac.corank(U, act, which), "whole branch",
-                                         info={"ratio": float(np.max(ratio_fn(
-                                             b.states(s_all)))), "refined": False}))
+                k = s_all.size // 2
+                out.append(SingularPoint(kind, label, (b.id,), float(s_all[k]), U_all[k],
+                                         jac.corank(U_all[k], act, which), "whole branch",
+                                         info={"ratio": float(np.max(ratio_all)),
+                                               "refined": False}))
                 continue
-            for s, U, refined in _locate_sign_changes(jac, b, problem, det_fn, ratio_fn,
-                                                         _connector_length(diagram, b)):
+            for s, U, refined in _locate_sign_changes(b, problem, det_fn, s_all, U_all,
+                                                      det_all, ratio_all >= _NOISE):
                 out.append(SingularPoint(kind, label, (b.id,), s, U,
                                          jac.corank(U, act, which), "sign change",
                                          info={"ratio": float(ratio_fn(U)[0]),
                                                "refined": refined}))
-            for end, s, U in _end_zeros(b, ratio_fn):
-                ends.append((b.id, s, U))
+            ratio_end = _det_ratio(M_end[:, :, cols])[1]
+            for e in (0, 1):
+                if ratio_end[e] <= _END_RATIO:
+                    ends.append((b.id, 0.0 if e == 0 else b.branch.length, U_end[e]))
         for bids, s, U in _group_ends(diagram, ends):
             P = diagram.find_point(U, 1e-7)
             if P is not None:

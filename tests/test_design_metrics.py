@@ -33,7 +33,7 @@ def vertical_metrics():
 
 
 def plus_zero(z):
-    mp.mp.dps = 40
+    """The plus_zero family at z (mpmath numbers; the caller sets the precision)."""
     m = ThreeUS(R, ALPHA)
     L, L1, L2 = (mp.mpf(v) for v in (m.L, m.L1, m.L2))
     zeta = z / L
@@ -92,6 +92,7 @@ def test_slopes_table_against_closed_forms():
     assert set(fold[fold["lam"] > 0]["side"]) == {"-"}  # a fold at z = +L: z decreases
 
 
+@mp.workdps(40)
 def test_actuation_rows_at_the_working_point():
     m, path, dg, M = vertical_metrics()
     a = M.actuation
@@ -238,6 +239,7 @@ def test_cli_metrics(tmp_path, capsys):
     assert main(["metrics", "--work", "30", "--out", str(out), "-q", "--no-png"]) == 2
 
 
+@mp.workdps(40)
 def test_ranges_table():
     m, path, dg, M = vertical_metrics()
     r = M.ranges.set_index("branch").loc[0]

@@ -74,11 +74,11 @@ def planar_points(dg):
     return {int(round(abs(wrap(bp.U[0])) / np.pi)): bp for bp in bps}  # 0 -> (0,0), 1 -> (pi,0)
 
 
+@mp.workdps(40)
 def test_closed_form_slopes_match_appendix_b_numerically():
     """The analytic slopes above against a high-precision (mpmath, 40 digits)
     central difference of the Appendix B formulas as written in
     models.screw_motion_branches."""
-    mp.mp.dps = 40
     for alpha in ALPHAS.values():
         m = ThreeUS(R, alpha)
         L, L1, L2 = (mp.mpf(v) for v in (m.L, m.L1, m.L2))
@@ -157,6 +157,7 @@ def test_planar_configuration_is_parallel_singular(vertical_case):
             assert len(p.branches) == 16  # all 16 branches reach each planar configuration
 
 
+@mp.workdps(30)
 def test_first_joints_turning_point_at_z0_only_for_alpha_pi_2(vertical_case):
     """Path-restricted view. alpha = pi/2: the three t1i are stationary at z = 0 on the
     branches with every leg in the plus_zero / minus_pi configuration (slope
@@ -171,7 +172,6 @@ def test_first_joints_turning_point_at_z0_only_for_alpha_pi_2(vertical_case):
         assert len(tps) == 2
     else:
         assert not at0
-        mp.mp.dps = 30
         L, L1, L2 = (mp.mpf(v) for v in (m.L, m.L1, m.L2))
 
         def t1_zero(z):  # family plus_zero, where dt1/dz changes sign near z = 8
