@@ -51,7 +51,7 @@ import numpy as np
 
 from ..continuation import Diagram
 from ..errors import InputError, InputTypeError, NumericalError
-from .actuation import actuation_choices
+from .actuation import actuation_choices, actuation_groups
 from .singularities import (ConstraintJacobians, _connector_length, _derivative,
                             actuated_turning_points, amplification_exponent,
                             find_singularities)
@@ -521,9 +521,17 @@ def evaluate(diagram, mechanism, path, *, actuation="all", work=None, stroke=Non
             point_row("architectural singularity", ps[0].U, ";".join(labels), [bid],
                       corank=max(p.corank for p in ps),
                       how="[R_p R_a] and [R_p R_X] singular on the whole branch")
+    groups = actuation_groups(mechanism)
+    ordinals = ("first", "second", "third", "fourth")
     for bid, const, U in _self_motions(diagram, names):
-        point_row("self-motion", U, "", [bid], joints=",".join(const),
-                  how=f"{','.join(const)} constant on the branch: removable on this path")
+        how = f"{','.join(const)} constant on the branch: removable on this path"
+        if groups is not None:
+            for k, word in enumerate(ordinals):
+                kth = {g[k] for g in groups if len(g) > k}
+                if len(kth) == len(groups) and kth <= set(const):
+                    how = f"{word} joints removable on this path ({how})"
+                    break
+        point_row("self-motion", U, "", [bid], joints=",".join(const), how=how)
     points = pd.DataFrame(rows, columns=["kind", "lam", "actuation", "branch", "joints",
                                          "corank", "detected_by", "path_parallel", "exponent",
                                          *names])

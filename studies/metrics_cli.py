@@ -198,8 +198,11 @@ def cmd_metrics(args, argv) -> int:
           f"(exploration {t_explore:.2f} s, evaluation {t_eval:.2f} s)")
     print("points    " + ", ".join(f"{k} {v}" for k, v in sorted(kinds.items())))
     sm = pts[pts["kind"] == "self-motion"]
-    for _, r in sm.iterrows():
-        print(f"removable {r['joints']} constant on branch {r['branch']}")
+    for joints, grp in sm.groupby("joints", sort=False):
+        what = grp["detected_by"].iloc[0].split(" (")[0] if "joints removable" in \
+            grp["detected_by"].iloc[0] else f"{joints} removable on this path"
+        print(f"self-motion {what}: {joints} constant on branches "
+              f"{', '.join(grp['branch'])}")
     best = metrics.actuation[metrics.actuation["rank"] == 1]
     for _, r in best.iterrows():
         print(f"best      branch {r['branch']} at {lam_name} = {r['working_lam']:.6g}: "

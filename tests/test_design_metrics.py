@@ -168,7 +168,7 @@ def test_circle_path_first_joints_removable():
     full = sm[sm["joints"] == "t11,t12,t13"]
     assert len(full) >= 1
     assert np.allclose(full[["t11", "t12", "t13"]].to_numpy(), np.pi / 2, atol=1e-6)
-    assert full["detected_by"].str.contains("removable").all()
+    assert full["detected_by"].str.startswith("first joints removable on this path").all()
     arch = M.points[M.points["kind"] == "architectural singularity"]
     assert set(full["branch"]) <= set(arch["branch"])
 
