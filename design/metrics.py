@@ -14,8 +14,12 @@
   be removed on this path). Columns ``kind, lam, actuation, branch, joints,
   corank, detected_by, path_parallel, exponent`` and one per joint.
   ``exponent`` is the power law of the amplification ``|dlam/dtheta_a|
-  ~ |lam - lam*|^p`` of the actuated joints on the branch leaving the point
-  (the most negative over the actuated joints; ``p < 0``: unbounded growth).
+  ~ |lam - lam*|^p`` of the actuated joints on the branches leaving the point
+  (the most negative over the actuated joints and branches; ``p < 0``:
+  unbounded growth; ``p ~ 0``: finite), on parallel singularities and turning
+  points only (NaN, "not applicable", on the other rows; ``corank`` is -1
+  where it is not computed). Also ``architectural singularity`` (``[R_p R_a]``
+  and ``[R_p R_X]`` singular on a whole branch, e.g. the 3-US circle path).
 * ``slopes`` -- one-sided slopes ``dtheta_j/dlam`` of every joint on every
   branch leaving each fold, bifurcation point and parallel singularity, read
   from the derivatives of the segment polynomials (``inf`` at a fold).
