@@ -105,6 +105,13 @@ COMPOSITE_MESSAGES = {
     "power": "power with a series exponent needs a base whose constant term is positive",
 }
 
+# ONE_SIGNATURE: numba compiles a jitted function once per distinct tuple of argument
+# types, and an integer constant passed from jitted code has its own type
+# (``Literal[int](0)``): ``eval_order(..., 0)`` and ``eval_order(..., 1)`` would each
+# compile ``eval_order`` and the large ``node_order`` anew (three times in all, about a
+# third of the cold compile). The constants below are passed as ``np.int64(...)``, a
+# runtime int64, so that every caller shares one compiled ``node_order``/``eval_order``.
+
 OVERFLOW_MESSAGE = "Taylor coefficients are not finite (overflow, or a non-finite constant)"
 
 
@@ -416,7 +423,7 @@ def eval_values(T, ops, ia, ib, ic, pc, n_in, out, x, r):
     """Order-0 values: inputs ``x`` (n_in,) -> outputs ``r`` (len(out),)."""
     for j in range(n_in):
         T[j, 0] = x[j]
-    f = eval_order(T, ops, ia, ib, ic, pc, n_in, 0)
+    f = eval_order(T, ops, ia, ib, ic, pc, n_in, np.int64(0))  # not a literal: see ONE_SIGNATURE
     if f >= 0:
         return f
     for j in range(out.shape[0]):
@@ -439,7 +446,7 @@ def eval_jacobian(T, G, ops, ia, ib, ic, pc, n_in, out, x, r, J):
     for d in range(n_in):
         for j in range(n_in):
             T[j, 1] = 1.0 if j == d else 0.0
-        f = eval_order(T, ops, ia, ib, ic, pc, n_in, 1)
+        f = eval_order(T, ops, ia, ib, ic, pc, n_in, np.int64(1))  # see ONE_SIGNATURE
         if f >= 0:
             return f
         for i in range(n):
@@ -673,7 +680,8 @@ def apply_op(op, p, xa, xb, xc, out, partner):
     paired = op == SIN or op == SINH or op == TAN or op == TANH
     c = 4 if paired else 2
     for k in range(n):
-        e = node_order(T, 3, op, 0, 1, c, p, k)
+        # constants as np.int64, not literals (see ONE_SIGNATURE)
+        e = node_order(T, np.int64(3), op, np.int64(0), np.int64(1), c, p, k)
         if e != 0:
             return e
         if not math.isfinite(T[3, k]) or (paired and not math.isfinite(T[4, k])):
