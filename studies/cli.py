@@ -8,17 +8,24 @@ of the seed paper (R = 10, alpha = 90 deg, vertical path through the axis,
 from z = 5, z in [0, 20]), whose fold is at z = L = 10 sqrt(2).
 
 Exit codes: 0 success, 1 the computation failed (no convergence from the
-start guess, ...), 2 bad input (unknown model, malformed option, invalid
-parameter value).
+start guess, an output file that cannot be written, an internal error), 2 bad
+input (unknown model, malformed option, invalid parameter value, an output
+directory that cannot be written to). Every error is one line on stderr.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import logging
 import math
+import os
+import re
 import shlex
 import sys
+import tempfile
+import time
 from pathlib import Path as FsPath
 
 import numpy as np
@@ -47,8 +54,11 @@ paths (the centroid G in cylindrical coordinates (rho, phi, z)):
   circle    lam = phi  fixed --rho, --z (required)     default --lam0 0, --lam=0:360deg
   radial    lam = rho  fixed --phi (0), --z (required) default --lam0 0, --lam=0:20
 
-Write --lam=LO:HI with '=' when LO is negative; an empty end is unbounded; a
-'deg' suffix on HI applies to both ends (--lam=0:360deg).
+units: z, rho and the 3-US's R are lengths (any unit, the same for all); phi,
+alpha and the joint angles are in radians, or in degrees with a 'deg' suffix.
+--lam LO:HI: an empty end is unbounded (--lam=: for both); a 'deg' suffix on HI
+applies to both ends (--lam=0:360deg); negative values need no '='
+(--lam -20:20, --eps 1e-6, --guess -1,0,0,0,0,0).
 
 start: --guess, corrected by Newton's method at LAM0; without it the model's
 default (3-US: the Appendix B screw motion rising from the planar
@@ -148,50 +158,270 @@ def parse_param(text: str, spec, model_name: str) -> tuple[str, float]:
     return name, parse_number(value, f"parameter {name}", angle=name in spec.angle_params)
 
 
+
+def parse_int(text, what: str, *, lo: int, hi: int | None = None) -> int:
+    """An integer in ``[lo, hi]`` from ``text`` (or an int default).
+
+    Raises
+    ------
+    UsageError
+        Naming ``what``, the allowed range and the text.
+    """
+    allowed = f"an integer in [{lo}, {hi}]" if hi is not None else f"an integer >= {lo}"
+    if isinstance(text, bool):
+        raise UsageError(f"{what} must be {allowed}, got {text!r}")
+    try:
+        value = int(str(text).strip())
+    except ValueError:
+        raise UsageError(f"{what} must be {allowed}, got {text!r}") from None
+    if value < lo or (hi is not None and value > hi):
+        raise UsageError(f"{what} must be {allowed}, got {value}")
+    return value
+
+
+def parse_positive(text, what: str) -> float:
+    """A finite float > 0 from ``text`` (or a float default)."""
+    value = parse_number(text, what)
+    if not value > 0.0:
+        raise UsageError(f"{what} must be > 0, got {value:g}")
+    return value
+
+
+def prepare_output_dir(text) -> tuple[FsPath, list[FsPath]]:
+    """Create the output directory ``text`` if needed and check that files can be written
+    into it (by creating and removing a probe file), before anything is computed.
+
+    Returns
+    -------
+    out : pathlib.Path
+    created : list of pathlib.Path
+        The directories created, deepest first (removed again by
+        :func:`remove_empty_dirs` if the command fails before writing).
+
+    Raises
+    ------
+    UsageError
+        If ``text`` is empty, names something that is not a directory, or the
+        directory cannot be created or written to.
+    """
+    s = str(text)
+    if not s.strip():
+        raise UsageError("--out must be a directory path, got ''")
+    out = FsPath(s)
+    created = []
+    try:
+        if out.exists() and not out.is_dir():
+            raise UsageError(f"--out {s!r} exists and is not a directory")
+        p = out
+        while not p.exists() and p != p.parent:
+            created.append(p)
+            p = p.parent
+    except ValueError as e:  # e.g. an embedded null byte
+        raise UsageError(f"--out {s!r} is not a valid path: {e}") from None
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        remove_empty_dirs(created)
+        raise UsageError(f"cannot create the output directory --out {s!r}: "
+                         f"{e.strerror or e}") from None
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".flexkin-write-test-", dir=out)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        remove_empty_dirs(created)
+        raise UsageError(f"the output directory --out {s!r} is not writable (creating a file "
+                         f"in it failed: {e.strerror or e})") from None
+    return out, created
+
+
+def remove_empty_dirs(dirs) -> None:
+    """Remove the directories ``dirs`` (deepest first) that are still empty."""
+    for d in dirs:
+        try:
+            d.rmdir()
+        except OSError:
+            break
+
+
+class Timings:
+    """Wall time of the phases of one command, in seconds (for the summary and the record).
+
+    ``total`` runs from the construction (the start of :func:`main`) to the call of
+    :meth:`as_dict`; the phases are ``import`` (the modules the command imports when
+    it needs them), ``setup`` (model, path, options and start point), ``kernels``
+    (loading the compiled numerical kernels from numba's cache, or compiling them on
+    a first run), the computation (``explore`` or ``trace``), ``write`` (the data files)
+    and ``figures``.
+    """
+
+    def __init__(self):
+        self.t0 = time.perf_counter()
+        self.phases: dict[str, float] = {}
+
+    @contextlib.contextmanager
+    def phase(self, name: str):
+        t = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.phases[name] = self.phases.get(name, 0.0) + time.perf_counter() - t
+
+    def as_dict(self) -> dict:
+        d = dict(self.phases)
+        d["total"] = time.perf_counter() - self.t0
+        return d
+
+    def line(self, main_phase: str) -> str:
+        """``"4.21 s (exploration 1.52 s; imports 0.80, kernels 1.20, ...)"``."""
+        d = self.as_dict()
+        words = {"import": "imports", "setup": "setup", "kernels": "kernels",
+                 "write": "writing", "figures": "figures"}
+        rest = ", ".join(f"{words[k]} {d[k]:.2f}" for k in words if k in d)
+        main_word = {"explore": "exploration", "trace": "tracing"}[main_phase]
+        return (f"{d['total']:.2f} s ({main_word} {d.get(main_phase, 0.0):.2f} s"
+                + (f"; {rest}" if rest else "") + ")")
+
+
+# --- the compiled kernels ---------------------------------------------------------------
+COMPILE_NOTICE = ("compiling numerical kernels, first run only (about 30-60 s; later runs "
+                  "load them from numba's cache) ...")
+
+# the kernels every continuation calls from Python (the others are compiled into them)
+_ENTRY_KERNELS = ("anm_series", "newton_bordered", "eval_jacobian", "bordered_logdets",
+                  "horner")
+
+
+def kernels_cached() -> bool | None:
+    """Whether the numerical kernels need no compilation in this process.
+
+    True if each entry kernel is compiled in this process already or numba's
+    on-disk cache holds a compiled version of it for the current source;
+    False if one must be compiled; None if numba's cache cannot be inspected
+    (its index files are read through numba's private cache API).
+    """
+    from ..continuation import _kernels as K
+
+    try:
+        for name in _ENTRY_KERNELS:
+            disp = getattr(K, name)
+            if not disp.signatures and not disp._cache._cache_file._load_index():
+                return False
+        return True
+    except Exception:  # a private API: any change in numba means "unknown", never a crash
+        return None
+
+
+def load_kernels(notify) -> None:
+    """Load (or, on a first run, compile) the numerical kernels by a tiny continuation.
+
+    ``notify(message)`` is called once with :data:`COMPILE_NOTICE` before a
+    compilation: at once if :func:`kernels_cached` says the cache is cold, or
+    after 3 s if loading takes that long although the cache looked warm.
+    """
+    import threading
+
+    from ..continuation import Problem, continue_branch
+
+    told = threading.Event()
+
+    def tell():
+        if not told.is_set():
+            told.set()
+            notify(COMPILE_NOTICE)
+
+    if kernels_cached() is False:
+        tell()
+    timer = threading.Timer(3.0, tell)
+    timer.daemon = True
+    timer.start()
+    try:
+        unit_circle = Problem(lambda u, lam: [u[0] ** 2 + lam ** 2 - 1.0], 1)
+        branch = continue_branch(unit_circle, [1.0], 0.0, lam_range=(-2.0, 2.0), max_steps=3)
+        branch.sample(3)
+    finally:
+        timer.cancel()
+
+
 # --- argument parser -----------------------------------------------------------------
+# What argparse takes for a negative number (a value, not an option): its own pattern,
+# ``^-\d+$|^-\d*\.\d+$`` (Python 3.11), misses ``-1e-6``, ``-inf``, ``-90deg``, ``-20:20``
+# and ``-1,0,0``, so ``--eps -1e-6`` failed with "expected one argument". No option of
+# flexkin looks like a negative number (they are all letters), so argparse takes every
+# string matching this pattern for a value.
+NEGATIVE_VALUE = re.compile(r"^-(\.?\d|inf|nan)", re.IGNORECASE)
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse, with errors raised as :class:`UsageError` (one line, exit 2)."""
+    """argparse, with errors raised as :class:`UsageError` (one line, exit 2), and
+    negative numbers (``-1e-6``, ``-20:20``, ``-1,0,0``) read as option values."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = NEGATIVE_VALUE
 
     def error(self, message):
         raise UsageError(f"{message} (see '{self.prog} --help')")
 
 
-def add_path_options(p, branch_word: str) -> None:
+MAX_ORDER = 60  # the highest truncation order the command line accepts
+
+
+def add_path_options(p, branch_word: str, lam_defaults: str) -> None:
     """The options shared by ``trace`` and ``diagram``: model parameters and the path."""
     p.add_argument("--param", metavar="NAME=VALUE", action="append", default=[],
-                   help="model parameter, repeatable (e.g. --param R=10 --param alpha=90deg; "
-                        "3-US defaults R=10, alpha=90deg)")
+                   help="model parameter, repeatable; angles in rad, or deg with a 'deg' "
+                        "suffix (3-US: R, a length, default 10; alpha, an angle, default "
+                        "90deg; e.g. --param R=10 --param alpha=60deg)")
     p.add_argument("--path", choices=sorted(PATHS), default="vertical",
-                   help="end-effector path of the centroid (default: %(default)s)")
-    p.add_argument("--rho", metavar="RHO", help="fixed radius of the path")
-    p.add_argument("--phi", metavar="PHI", help="fixed azimuth of the path (rad, or deg)")
-    p.add_argument("--z", metavar="Z", help="fixed height of the path")
+                   help="end-effector path of the centroid G, in cylindrical coordinates "
+                        "(rho, phi, z) (default: %(default)s; see 'paths' below)")
+    p.add_argument("--rho", metavar="RHO",
+                   help="fixed radius of the path, a length >= 0 (default: 0 on the vertical "
+                        "path; required on the circle)")
+    p.add_argument("--phi", metavar="PHI",
+                   help="fixed azimuth of the path, rad or deg (default: 0 on the vertical and "
+                        "radial paths)")
+    p.add_argument("--z", metavar="Z",
+                   help="fixed height of the path, a length (required on the circle and "
+                        "radial paths)")
     p.add_argument("--lam0", metavar="LAM0",
-                   help="start value of the path parameter (default: per path, see below)")
+                   help="start value of the path parameter: a length (z, rho), or an angle "
+                        f"(phi: rad, or deg) (default: {lam_defaults}")
     p.add_argument("--lam", metavar="LO:HI", dest="lam_range",
-                   help=f"range of the path parameter; {branch_word} when it leaves it "
-                        "(default: per path, see below)")
+                   help=f"range of the path parameter, in its units; {branch_word} when it "
+                        "leaves it; an empty end is unbounded (--lam=-20:, --lam=:) "
+                        "(default: per path, see 'paths' below)")
 
 
 def add_engine_options(p, max_steps_help: str) -> None:
     """The start guess and the ANM options shared by ``trace`` and ``diagram``."""
     p.add_argument("--guess", metavar="U1,U2,...",
-                   help="comma-separated start guess for the joint variables (rad or deg), "
-                        "corrected by Newton's method at LAM0 (default: from the model)")
-    p.add_argument("--order", type=int, default=20,
-                   help="truncation order K of the series (default: %(default)s)")
-    p.add_argument("--eps", type=float, default=1e-6,
-                   help="step-length accuracy threshold (default: %(default)s)")
-    p.add_argument("--tol", type=float, default=1e-10,
-                   help="residual tolerance of a step end (default: %(default)s)")
-    p.add_argument("--max-steps", type=int, default=1000, help=max_steps_help)
+                   help="comma-separated start guess for the joint variables, one per joint "
+                        "(3-US: 6 angles t11,t21,t12,t22,t13,t23, rad or deg), corrected by "
+                        "Newton's method at LAM0 (default: the model's start, see 'start' "
+                        "below)")
+    p.add_argument("--order", metavar="K", default=20,
+                   help=f"truncation order K of the Taylor series of a step, an integer in "
+                        f"[2, {MAX_ORDER}] (default: %(default)s)")
+    p.add_argument("--eps", metavar="EPS", default=1e-6,
+                   help="accuracy threshold of the step length, a number > 0, dimensionless: "
+                        "a step ends where the last series term is EPS times the first "
+                        "(default: %(default)s)")
+    p.add_argument("--tol", metavar="TOL", default=1e-10,
+                   help="residual max-norm above which a step end is corrected by Newton's "
+                        "method, a number > 0 in the units of the residual (3-US: lengths) "
+                        "(default: %(default)s)")
+    p.add_argument("--max-steps", metavar="N", default=1000, help=max_steps_help)
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``flexkin`` (subcommands ``trace`` and ``diagram``)."""
     from .registry import MODELS
 
     parser = _Parser(prog=PROG, description="Higher-order continuation (ANM) for the "
-                     "kinematic design of compliant mechanisms.")
+                     "kinematic design of compliant mechanisms.",
+                     epilog="exit codes: 0 success, 1 the computation failed, 2 bad input.")
     parser.add_argument("--version", action="version", version=f"{PROG} {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
@@ -201,26 +431,33 @@ def build_parser() -> argparse.ArgumentParser:
         "trace", help="trace one branch of a model along an end-effector path",
         description="Trace one branch of MODEL along an end-effector path from a start\n"
                     "value of the path parameter; write DIR/trace.json and DIR/trace.png.\n"
-                    "Angles (alpha, phi, the circle's parameter, --guess) are in radians,\n"
-                    "or in degrees with a 'deg' suffix, e.g. alpha=90deg.",
+                    "Lengths are in the model's length unit (3-US: that of R). Angles\n"
+                    "(alpha, phi, the circle's parameter, --guess) are in radians, or in\n"
+                    "degrees with a 'deg' suffix, e.g. alpha=90deg.",
         epilog=TRACE_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     t.add_argument("model", metavar="MODEL", nargs="?", default="three-us",
                    help=f"model name (default: %(default)s; {models_help})")
-    add_path_options(t, branch_word="the branch stops")
+    add_path_options(t, branch_word="the branch stops",
+                     lam_defaults="per path, see 'paths' below)")
     t.add_argument("--direction", type=int, choices=(1, -1), default=1,
-                   help="initial direction of the path parameter: +1 (default) or -1")
-    add_engine_options(t, max_steps_help="maximum number of steps (default: %(default)s)")
-    t.add_argument("--samples", type=int, default=200,
-                   help="number of samples of the branch in trace.json (default: %(default)s)")
+                   help="initial direction of the path parameter: 1 (increasing) or -1 "
+                        "(default: %(default)s)")
+    add_engine_options(t, max_steps_help="maximum number of steps, an integer >= 1 "
+                                         "(default: %(default)s)")
+    t.add_argument("--samples", metavar="N", default=200,
+                   help="number of samples of the branch in DIR/trace.json, an integer >= 2 "
+                        "(default: %(default)s)")
     t.add_argument("--out", metavar="DIR", default="out",
-                   help="output directory (default: %(default)s)")
+                   help="output directory, created if needed and checked to be writable "
+                        "before computing (default: %(default)s)")
     t.add_argument("--png", action=argparse.BooleanOptionalAction, default=True,
-                   help="write DIR/trace.png (default: on)")
+                   help="write DIR/trace.png (default: on; --no-png: off)")
     t.add_argument("--shift", action=argparse.BooleanOptionalAction, default=True,
-                   help="shift the legs' curves apart in the diagram, by 2 pi for the 3-US "
-                        "(default: on)")
+                   help="shift the legs' curves apart in the diagram, by 2 pi rad for the "
+                        "3-US (default: on; --no-shift: off)")
     t.add_argument("-q", "--quiet", action="store_true",
-                   help="no progress bar (it is also off when stderr is not a terminal)")
+                   help="no progress bar and no compile notice on stderr (the bar is also off "
+                        "when stderr is not a terminal) (default: off)")
     t.set_defaults(func=cmd_trace)
 
     from .diagram_cli import add_diagram_parser
@@ -230,7 +467,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 # --- trace ---------------------------------------------------------------------------
 def _setup(args):
-    """Model, path, start and options from the parsed arguments (UsageError if bad)."""
+    """Model, path, start value and options from the parsed arguments, validated
+    (UsageError if bad); nothing is computed here.
+
+    Returns
+    -------
+    spec, mechanism, path, lam0, options
+    """
     from ..continuation import ANMOptions
     from ..models import circle, radial, vertical
 
@@ -274,34 +517,65 @@ def _setup(args):
     if not lam_range[0] <= lam0 <= lam_range[1]:
         raise UsageError(f"--lam0 {lam0:g} is outside the range --lam="
                          f"{lam_range[0]:g}:{lam_range[1]:g}")
+    order = parse_int(args.order, "--order", lo=2, hi=MAX_ORDER)
+    eps = parse_positive(args.eps, "--eps")
+    tol = parse_positive(args.tol, "--tol")
+    max_steps = parse_int(args.max_steps, "--max-steps", lo=1)
     try:
-        options = ANMOptions(order=args.order, eps=args.eps, tol=args.tol,
-                             max_steps=args.max_steps, lam_range=lam_range)
+        options = ANMOptions(order=order, eps=eps, tol=tol, max_steps=max_steps,
+                             lam_range=lam_range)
     except ValueError as e:
         raise UsageError(f"invalid option: {e}") from None
-    if args.samples < 2:
-        raise UsageError(f"--samples must be an integer >= 2, got {args.samples}")
-
-    n = mechanism.n
+    args.samples = parse_int(args.samples, "--samples", lo=2)
     if args.guess is not None:
-        items = [t for t in args.guess.split(",")]
-        if len(items) != n:
-            raise UsageError(f"--guess must have {n} comma-separated values "
-                             f"({', '.join(mechanism.joint_names)}), got {len(items)}: "
-                             f"{args.guess!r}")
-        u0 = np.array([parse_number(t, f"--guess value for {jn}", angle=spec.angle_joints)
-                       for t, jn in zip(items, mechanism.joint_names)])
-        start = "--guess"
-    elif spec.start is not None:
-        from .registry import NoStartError
-        try:
-            u0, start = spec.start(mechanism, path, lam0)
-        except NoStartError as e:
-            raise UsageError(str(e)) from None
-        u0 = np.asarray(u0, dtype=float)
-    else:
-        raise UsageError(f"model {name} has no default start: pass --guess")
-    return spec, mechanism, path, lam0, options, u0, start
+        _parse_guess(args.guess, spec, mechanism)
+    return spec, mechanism, path, lam0, options
+
+
+def _parse_guess(text, spec, mechanism) -> np.ndarray:
+    n = mechanism.n
+    items = str(text).split(",")
+    if len(items) != n:
+        raise UsageError(f"--guess must have {n} comma-separated values "
+                         f"({', '.join(mechanism.joint_names)}), got {len(items)}: {text!r}")
+    return np.array([parse_number(t, f"--guess value for {jn}", angle=spec.angle_joints)
+                     for t, jn in zip(items, mechanism.joint_names)])
+
+
+def _start(args, spec, mechanism, path, lam0):
+    """The start guess ``(u0, how)``: ``--guess``, else the model's default start."""
+    if args.guess is not None:
+        return _parse_guess(args.guess, spec, mechanism), "--guess"
+    if spec.start is None:
+        raise UsageError(f"model {args.model} has no default start: pass --guess")
+    from .registry import NoStartError
+    try:
+        u0, how = spec.start(mechanism, path, lam0)
+    except NoStartError as e:
+        raise UsageError(str(e)) from None
+    return np.asarray(u0, dtype=float), how
+
+
+def _notifier(args, prog: str):
+    """``notify(message)``: one line on stderr, unless ``--quiet``."""
+    def notify(message):
+        if not args.quiet:
+            print(f"{prog}: {message}", file=sys.stderr, flush=True)
+    return notify
+
+
+def prepare_run(args, prog: str, timings: Timings) -> None:
+    """After validation, before computing: the output directory (created and checked to
+    be writable) and the numerical kernels (loaded, or compiled with a notice)."""
+    with timings.phase("setup"):
+        args.out_dir, created = prepare_output_dir(args.out)
+        args.created_dirs = created
+    with timings.phase("kernels"):
+        load_kernels(_notifier(args, prog))
+
+
+def _write_failed(file, e: OSError):
+    return ComputationError(f"cannot write {str(file)!r}: {e.strerror or e}")
 
 
 def _progress(args, lam_name):
@@ -407,16 +681,21 @@ def _plot(branch, spec, mechanism, path, file, shift: bool):
 
 
 def cmd_trace(args, argv) -> int:
-    from ..continuation import continue_branch
-    from ..errors import NumericalError
-
-    spec, mechanism, path, lam0, options, u0, start = _setup(args)
-    problem = mechanism.problem(path)
+    timings = args.timings
+    with timings.phase("import"):
+        from ..continuation import continue_branch
+    with timings.phase("setup"):
+        spec, mechanism, path, lam0, options = _setup(args)
+    prepare_run(args, f"{PROG} trace", timings)
+    with timings.phase("setup"):
+        u0, start = _start(args, spec, mechanism, path, lam0)
+        problem = mechanism.problem(path)
     lam_name = problem.lam_name
     bar, callback = _progress(args, lam_name)
     try:
-        branch = continue_branch(problem, u0, lam0, args.direction, callback=callback,
-                                 **options.as_dict())
+        with timings.phase("trace"):
+            branch = continue_branch(problem, u0, lam0, args.direction, callback=callback,
+                                     **options.as_dict())
     except NumericalError as e:
         raise ComputationError(f"continuation from {lam_name} = {lam0:g} ({start}) failed: {e}"
                                ) from None
@@ -426,33 +705,38 @@ def cmd_trace(args, argv) -> int:
         raise ComputationError(f"no step could be taken from {lam_name} = {lam0:g} ({start}): "
                                f"{branch.termination.name}: {branch.message}; nothing written")
 
-    out = FsPath(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UsageError(f"cannot create the output directory {str(out)!r}: {e}") from None
-
+    out = args.out_dir
     names = list(problem.names)
-    record = branch.to_dict(samples=args.samples)
-    record.update({
-        "flexkin_version": version(),
-        "command": [PROG, *argv],
-        "command_line": shlex.join([PROG, *argv]),
-        "model": args.model,
-        "path": {"kind": path.name, "lam_name": lam_name, **path.params},
-        "start": {"lam0": lam0, "direction": args.direction, "guess": u0.tolist(),
-                  "source": start, "U0": branch.start.tolist()},
-        "folds": [p.as_dict(names) for p in branch.folds],
-    })
     json_file = out / "trace.json"
-    with open(json_file, "w", encoding="utf-8") as f:
-        json.dump(_json_ready(record), f, indent=1, allow_nan=False)
-        f.write("\n")
     files = [json_file]
+    with timings.phase("write"):
+        record = branch.to_dict(samples=args.samples)
+        record.update({
+            "flexkin_version": version(),
+            "command": [PROG, *argv],
+            "command_line": shlex.join([PROG, *argv]),
+            "model": args.model,
+            "path": {"kind": path.name, "lam_name": lam_name, **path.params},
+            "start": {"lam0": lam0, "direction": args.direction, "guess": u0.tolist(),
+                      "source": start, "U0": branch.start.tolist()},
+            "folds": [p.as_dict(names) for p in branch.folds],
+        })
     if args.png:
         png_file = out / "trace.png"
-        _plot(branch, spec, mechanism, path, png_file, args.shift)
+        with timings.phase("figures"):
+            try:
+                _plot(branch, spec, mechanism, path, png_file, args.shift)
+            except OSError as e:
+                raise _write_failed(png_file, e) from None
         files.append(png_file)
+    with timings.phase("write"):
+        record["timings_s"] = timings.as_dict()
+        try:
+            with open(json_file, "w", encoding="utf-8") as f:
+                json.dump(_json_ready(record), f, indent=1, allow_nan=False)
+                f.write("\n")
+        except OSError as e:
+            raise _write_failed(json_file, e) from None
 
     lo, hi = options.lam_range
     lams = [p.lam for p in branch.folds]  # the exact extremes at turning points
@@ -469,13 +753,33 @@ def cmd_trace(args, argv) -> int:
         print("special  " + ", ".join(f"{p.kind} at {lam_name} = {p.lam:.12g}" for p in others))
     print(f"end      {branch.termination.name}: {branch.message}")
     print("counters " + ", ".join(f"{k}={v}" for k, v in branch.counters.as_dict().items()))
+    print(f"time     {timings.line('trace')}")
     for file in files:
         print(f"wrote    {file}")
     return 0
 
 
+class _LogToStderr(logging.Handler):
+    """flexkin's log warnings as one line each on stderr, ``PROG: warning: ...``."""
+
+    def __init__(self, prog: str):
+        super().__init__(level=logging.WARNING)
+        self.prog = prog
+
+    def emit(self, record):
+        try:
+            msg = " ".join(record.getMessage().split())
+            print(f"{self.prog}: {record.levelname.lower()}: {msg}", file=sys.stderr)
+        except Exception:  # noqa: BLE001  (logging's contract: a handler never raises)
+            self.handleError(record)
+
+
 def main(argv=None) -> int:
     """Run the ``flexkin`` command line; returns the exit code.
+
+    Every failure ends in one line on stderr, never a traceback (set the
+    environment variable ``FLEXKIN_TRACEBACK=1`` to see the traceback of an
+    internal error).
 
     Parameters
     ----------
@@ -485,31 +789,54 @@ def main(argv=None) -> int:
     Returns
     -------
     int
-        0 on success, 1 if the computation failed, 2 for bad input. ``--help``
-        and ``--version`` print and return 0.
+        0 on success; 1 if the computation failed (no convergence, an incomplete
+        diagram, an output file that could not be written, an internal error);
+        2 for bad input; 130 if interrupted. ``--help`` and ``--version`` print
+        and return 0.
     """
+    timings = Timings()
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser()
     command = argv[0] if argv[:1] in (["trace"], ["diagram"]) else None
     prog = PROG + (f" {command}" if command else "")
+    args = None
+    logger = logging.getLogger("flexkin")
+    handler = _LogToStderr(prog)
+    logger.addHandler(handler)
     try:
         try:
-            args = parser.parse_args(argv)
+            args = build_parser().parse_args(argv)
         except SystemExit as e:  # --help, --version
             return int(e.code or 0) if not isinstance(e.code, str) else 2
+        args.timings = timings
         return int(args.func(args, argv))
     except UsageError as e:
-        print(f"{prog}: error: {e}", file=sys.stderr)
-        return 2
+        return _fail(prog, args, str(e), 2)
     except ComputationError as e:
-        print(f"{prog}: error: {e}", file=sys.stderr)
-        return 1
+        return _fail(prog, args, str(e), 1)
     except (InputError, InputTypeError) as e:  # bad input found by the library itself
-        print(f"{prog}: error: {e}", file=sys.stderr)
-        return 2
+        return _fail(prog, args, str(e), 2)
     except NumericalError as e:  # a numerical failure no command turned into a message
-        print(f"{prog}: error: the computation failed: {e}", file=sys.stderr)
-        return 1
+        return _fail(prog, args, f"the computation failed: {e}", 1)
+    except KeyboardInterrupt:
+        return _fail(prog, args, "interrupted", 130)
+    except Exception as e:  # noqa: BLE001  (the last resort: a bug, never a traceback)
+        if os.environ.get("FLEXKIN_TRACEBACK"):
+            raise
+        where = f" in {e.__traceback__.tb_frame.f_code.co_name}" if e.__traceback__ else ""
+        msg = " ".join(str(e).split())
+        return _fail(prog, args, f"internal error ({type(e).__name__}{where}: {msg}); this is a "
+                                 f"bug in flexkin, please report it with the command line "
+                                 f"(FLEXKIN_TRACEBACK=1 shows the traceback)", 1)
+    finally:
+        logger.removeHandler(handler)
+
+
+def _fail(prog, args, message, code) -> int:
+    """Print ``prog: error: message`` (one line), remove output directories this run created
+    and left empty, return ``code``."""
+    remove_empty_dirs(getattr(args, "created_dirs", ()) or ())
+    print(f"{prog}: error: {' '.join(message.split())}", file=sys.stderr)
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -6,7 +6,7 @@ reachable through the bifurcation points it meets; the command writes
 * ``DIR/diagram.json`` -- the diagram (:meth:`Diagram.save`: every Taylor
   coefficient, the points, their tangent rays, the meta data and the command
   line; :meth:`Diagram.load` reads it back losslessly),
-* ``DIR/diagram.csv`` -- samples of every branch (:meth:`Diagram.samples_frame`),
+* ``DIR/diagram.csv`` -- samples of every branch (the columns of :meth:`Diagram.samples_frame`),
 * ``DIR/diagram.png`` -- the projected bifurcation diagram (the paper's Figs. 3a, 4a),
 * ``DIR/poses.png`` -- the mechanism at the labelled states (Figs. 3c, 4b),
 
@@ -26,7 +26,6 @@ import argparse
 import math
 import shlex
 import sys
-import time
 from pathlib import Path as FsPath
 
 import numpy as np
@@ -41,8 +40,9 @@ else:
     from . import cli as _cli
 ANGLE_COORDS, PATHS, PROG = _cli.ANGLE_COORDS, _cli.PATHS, _cli.PROG
 ComputationError, UsageError = _cli.ComputationError, _cli.UsageError
-_json_ready, _setup, version = _cli._json_ready, _cli._setup, _cli.version
+_json_ready, _setup, _start, version = _cli._json_ready, _cli._setup, _cli._start, _cli.version
 add_engine_options, add_path_options = _cli.add_engine_options, _cli.add_path_options
+parse_int, prepare_run = _cli.parse_int, _cli.prepare_run
 
 __all__ = ["add_diagram_parser", "cmd_diagram", "DIAGRAM_RANGES"]
 
@@ -55,8 +55,10 @@ paths (the centroid G in cylindrical coordinates (rho, phi, z)):
   circle    lam = phi  fixed --rho, --z (required)     default --lam0 30deg, --lam=-720deg:720deg
   radial    lam = rho  fixed --phi (0), --z (required) default --lam0 0, --lam=-20:20
 
-Write --lam=LO:HI with '=' when LO is negative; a 'deg' suffix on HI applies to
-both ends.
+units: z, rho and the 3-US's R are lengths (any unit, the same for all); phi,
+alpha and the joint angles are in radians, or in degrees with a 'deg' suffix.
+--lam LO:HI: an empty end is unbounded (--lam=: for both); a 'deg' suffix on HI
+applies to both ends; negative values need no '=' (--lam -20:20).
 
 start: --guess, corrected by Newton's method at LAM0; without it the model's
 default: for the 3-US on the axis the Appendix B screw motion rising from the
@@ -74,7 +76,9 @@ examples:
   flexkin diagram three-us --param alpha=90deg --path vertical --lam=-20:20 --out out/v
   flexkin diagram --path circle --rho 10 --z 10     # Fig. 4 (self-motion)
 
-exit codes: 0 success, 1 the computation failed, 2 bad input.
+exit codes: 0 success; 1 the computation failed, or a tangent ray at a
+bifurcation point could not be followed (the diagram is incomplete: the files
+are written, stderr says so); 2 bad input.
 """
 
 
@@ -92,23 +96,28 @@ def add_diagram_parser(sub) -> argparse.ArgumentParser:
         epilog=DIAGRAM_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     d.add_argument("model", metavar="MODEL", nargs="?", default="three-us",
                    help=f"model name (default: %(default)s; {models_help})")
-    add_path_options(d, branch_word="branches stop")
-    add_engine_options(d, max_steps_help="maximum number of steps per branch (default: %(default)s)")
-    d.add_argument("--max-branches", type=int, default=200,
-                   help="budget of traced branches (default: %(default)s)")
-    d.add_argument("--samples", type=int, default=200,
-                   help="samples per branch in DIR/diagram.csv (default: %(default)s)")
+    add_path_options(d, branch_word="branches stop",
+                     lam_defaults="per path, see 'paths' below)")
+    add_engine_options(d, max_steps_help="maximum number of steps per branch, an integer >= 1 "
+                                         "(default: %(default)s)")
+    d.add_argument("--max-branches", metavar="N", default=200,
+                   help="budget of traced branches, an integer >= 1 (default: %(default)s)")
+    d.add_argument("--samples", metavar="N", default=200,
+                   help="samples per branch in DIR/diagram.csv, an integer >= 2 "
+                        "(default: %(default)s)")
     d.add_argument("--out", metavar="DIR", default="out",
-                   help="output directory (default: %(default)s)")
+                   help="output directory, created if needed and checked to be writable "
+                        "before computing (default: %(default)s)")
     d.add_argument("--png", action=argparse.BooleanOptionalAction, default=True,
-                   help="write DIR/diagram.png and DIR/poses.png (default: on)")
+                   help="write DIR/diagram.png and DIR/poses.png (default: on; --no-png: off)")
     d.add_argument("--labels", choices=("auto", "none"), default="auto",
                    help="label points A, B, C, ... in both figures (default: %(default)s)")
     d.add_argument("--lam-axis", choices=("x", "y"), default="x",
-                   help="axis of the path parameter in DIR/diagram.png: x (default) or y "
-                        "(the paper's orientation, joint angles horizontal)")
+                   help="axis of the path parameter in DIR/diagram.png: x or y (the paper's "
+                        "orientation, joint angles horizontal) (default: %(default)s)")
     d.add_argument("-q", "--quiet", action="store_true",
-                   help="no progress bar (it is also off when stderr is not a terminal)")
+                   help="no progress bar and no compile notice on stderr (the bar is also off "
+                        "when stderr is not a terminal) (default: off)")
     d.set_defaults(func=cmd_diagram)
     return d
 
@@ -129,28 +138,32 @@ def _self_motion_start(mechanism, path, lam0):
 
 
 def _diagram_setup(args):
-    """``_setup`` of ``flexkin trace``, with the diagram's defaults and starts."""
-    from .registry import MODELS
+    """``_setup`` of ``flexkin trace`` with the diagram's defaults (validation only).
 
+    Returns
+    -------
+    spec, mechanism, path, lam0, options
+    """
     a = argparse.Namespace(**vars(args))
     if a.lam_range is None:
         a.lam_range = DIAGRAM_RANGES[a.path]
     if a.lam0 is None and a.path == "circle":
         a.lam0 = "30deg"  # not one of the crossings phi = k pi / 3 of the self-motion circle
-    a.max_steps = args.max_steps
-    if isinstance(args.max_branches, bool) or args.max_branches < 1:
-        raise UsageError(f"--max-branches must be an integer >= 1, got {args.max_branches}")
-    if args.guess is None and args.model in MODELS:
-        # validate everything but the start first (cheap), then choose the start
-        n = len(MODELS[args.model].cls.joint_names)
-        probe = argparse.Namespace(**vars(a))
-        probe.guess = ",".join(["0"] * n)
-        spec, mechanism, path, lam0, options, _, _ = _setup(probe)
+    args.max_branches = parse_int(args.max_branches, "--max-branches", lo=1)
+    result = _setup(a)
+    args.samples = a.samples
+    return result
+
+
+def _diagram_start(args, spec, mechanism, path, lam0):
+    """The start guess ``(u0, how)``: ``--guess``, the closed-form self-motion on its
+    circle, else the model's default start (as ``flexkin trace``)."""
+    if args.guess is None:
         u0 = _self_motion_start(mechanism, path, lam0)
         if u0 is not None:
-            return (spec, mechanism, path, lam0, options, u0,
-                    f"closed-form gyration, legs in mode 1 ({type(mechanism).__name__}.gyration)")
-    return _setup(a)
+            return u0, (f"closed-form gyration, legs in mode 1 "
+                        f"({type(mechanism).__name__}.gyration)")
+    return _start(args, spec, mechanism, path, lam0)
 
 
 def _progress(args):
@@ -199,37 +212,49 @@ def _engine_reasons(bounds) -> str:
     return "; ".join(parts)
 
 
+def write_samples_csv(dg, file, per_branch: int) -> None:
+    """``per_branch`` samples of every branch of ``dg`` as CSV (the csv module, no pandas):
+    columns ``branch, kind, s`` and the diagram's names, floats written with ``repr``
+    (lossless), as :meth:`Diagram.samples_frame` would give them."""
+    import csv
+
+    with open(file, "w", encoding="utf-8", newline="") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(["branch", "kind", "s", *dg.names])
+        for b in dg.branches:
+            s, U = b.sample(per_branch)
+            for si, row in zip(s.tolist(), U.tolist()):
+                w.writerow([b.id, b.kind, repr(si), *map(repr, row)])
+
+
 def cmd_diagram(args, argv) -> int:
-    from ..continuation.diagram import Diagram  # noqa: F401  (the saved format)
-    from ..errors import NumericalError
-    from ..continuation.explore import explore
-
-    from .figures import diagram_figure
-
-    spec, mechanism, path, lam0, options, u0, start = _diagram_setup(args)
-    if args.samples < 2:
-        raise UsageError(f"--samples must be an integer >= 2, got {args.samples}")
-    problem = mechanism.problem(path)
+    prog = f"{PROG} diagram"
+    timings = args.timings
+    with timings.phase("import"):
+        from ..continuation.explore import explore
+        from ..errors import NumericalError
+    with timings.phase("setup"):
+        spec, mechanism, path, lam0, options = _diagram_setup(args)
+    prepare_run(args, prog, timings)
+    with timings.phase("setup"):
+        u0, start = _diagram_start(args, spec, mechanism, path, lam0)
+        problem = mechanism.problem(path)
     lam_name = problem.lam_name
-    out = FsPath(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UsageError(f"cannot create the output directory {str(out)!r}: {e}") from None
+    out = args.out_dir
 
     lam_range = options.lam_range
-    t0 = time.perf_counter()
     bar, callback = _progress(args)
     try:
-        dg = explore(problem, u0, lam0, lam_range=lam_range, max_branches=args.max_branches,
-                     callback=callback, order=options.order, eps=options.eps, tol=options.tol,
-                     max_steps=options.max_steps)
+        with timings.phase("explore"):
+            dg = explore(problem, u0, lam0, lam_range=lam_range,
+                         max_branches=args.max_branches, callback=callback,
+                         order=options.order, eps=options.eps, tol=options.tol,
+                         max_steps=options.max_steps)
     except NumericalError as e:
         raise ComputationError(f"exploration from {lam_name} = {lam0:g} ({start}) failed: {e}"
                                ) from None
     finally:
         bar.close()
-    t_explore = time.perf_counter() - t0
     if not dg.branches:
         raise ComputationError(
             f"no branch could be traced from {lam_name} = {lam0:g} ({start}): "
@@ -243,25 +268,43 @@ def cmd_diagram(args, argv) -> int:
         "model": args.model,
         "path": {"kind": path.name, "lam_name": lam_name, **path.params},
         "start": {"lam0": lam0, "guess": np.asarray(u0, float).tolist(), "source": start},
-        "time_explore_s": t_explore,
+        "time_explore_s": timings.phases["explore"],
     }))
     json_file = out / "diagram.json"
-    dg.save(json_file)
     csv_file = out / "diagram.csv"
-    dg.samples_frame(args.samples).to_csv(csv_file, index=False)
     files = [json_file, csv_file]
+    with timings.phase("write"):
+        try:
+            write_samples_csv(dg, csv_file, args.samples)
+        except OSError as e:
+            raise ComputationError(f"cannot write {str(csv_file)!r}: {e.strerror or e}"
+                                   ) from None
     labels = {}
     if args.png:
-        written = diagram_figure(dg, mechanism, path, out,
-                                 labels="auto" if args.labels == "auto" else None,
-                                 lam_axis=args.lam_axis)
+        with timings.phase("import"):
+            from .figures import diagram_figure
+        with timings.phase("figures"):
+            try:
+                written = diagram_figure(dg, mechanism, path, out,
+                                         labels="auto" if args.labels == "auto" else None,
+                                         lam_axis=args.lam_axis)
+            except OSError as e:
+                raise ComputationError(f"cannot write the figures into {str(out)!r}: "
+                                       f"{e.strerror or e}") from None
         files += [written["diagram"], written["poses"]]
         labels = written["labels"]
-    elapsed = time.perf_counter() - t0
+    with timings.phase("write"):
+        # the timings of this run, up to the JSON file itself
+        dg.meta["timings_s"] = _json_ready(timings.as_dict())
+        try:
+            dg.save(json_file)
+        except OSError as e:
+            raise ComputationError(f"cannot write {str(json_file)!r}: {e.strerror or e}"
+                                   ) from None
 
     # --- summary ---------------------------------------------------------------------
     lo, hi = lam_range
-    scale = max(1.0, *(abs(v) for v in (lo, hi) if math.isfinite(v)))
+    scale = max([1.0, *(abs(v) for v in (lo, hi) if math.isfinite(v))])
     kinds = {}
     for p in dg.points:
         kinds.setdefault(p.kind, []).append(p.lam)
@@ -296,7 +339,13 @@ def cmd_diagram(args, argv) -> int:
         print("labels    " + ", ".join(f"{k}: {lam_name} = {float(U[-1]):.6g}"
                                        if abs(U[-1]) > 1e-9 * scale else f"{k}: {lam_name} = 0"
                                        for k, U in labels.items()))
-    print(f"time      {elapsed:.2f} s (exploration {t_explore:.2f} s)")
+    print(f"time      {timings.line('explore')}")
     for file in files:
         print(f"wrote     {file}")
+    failed = int(dg.meta.get("failed_rays", 0) or 0)
+    if failed:
+        raise ComputationError(
+            f"{failed} tangent ray{'s' if failed > 1 else ''} at the bifurcation points could "
+            f"not be followed (warnings above): the diagram is incomplete; the files are "
+            f"written")
     return 0

@@ -100,7 +100,7 @@ def test_help_lists_the_subcommand():
     (["--guess", "1,2"], "--guess must have 6 comma-separated values"),
     (["--samples", "1"], "--samples must be an integer >= 2"),
     (["nomodel"], "unknown model 'nomodel'"),
-    (["--order", "1"], "invalid option"),
+    (["--order", "1"], "--order must be an integer in [2, 60], got 1"),
 ])
 def test_bad_input_is_one_line_and_exit_code_2(argv, message, tmp_path):
     rc, stdout, stderr = run(["diagram", *argv, "--out", str(tmp_path / "o")])

@@ -1,0 +1,161 @@
+"""Benchmark: the wall time of the ``flexkin`` command line, warm and cold.
+
+The *main job* is the paper's Fig. 3 diagram::
+
+    flexkin diagram three-us --param alpha=90deg --path vertical --rho 0 --phi 0 \\
+        --lam=-20:20 --out DIR
+
+Each run is a fresh Python process (``python -m flexkin.studies.cli ...``), as a
+user runs it. Two modes:
+
+* warm (default): numba's on-disk cache is filled by one discarded run, then
+  the main job runs ``--repeats`` times. The table splits each run's wall time
+  (measured here, around the subprocess) with the timings the command records
+  in ``diagram.json`` (``meta["timings_s"]``): interpreter start and imports,
+  kernel load, exploration, writing the files, figures; and gives the ratio
+  wall time / exploration time (the target is at most 2).
+* ``--cold``: every run gets a fresh, empty ``NUMBA_CACHE_DIR``, so the
+  numerical kernels are compiled from scratch (``--no-png``: figures are not
+  part of the compile cost). With ``--baseline REF`` the same job also runs on
+  the tree of the git commit REF (extracted with ``git archive`` into a
+  temporary directory that is put first on ``sys.path``), runs alternating, and
+  the table gives the ratio of the medians (this tree / REF).
+
+Times on a shared machine vary by 2x or more between runs: quote the ratios of
+one run. Run from the repository root::
+
+    python bench/bench_cli.py [--repeats N]
+    python bench/bench_cli.py --cold [--baseline REF] [--repeats N]
+
+Nothing here asserts on time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+MAIN_JOB = ["diagram", "three-us", "--param", "alpha=90deg", "--path", "vertical", "--rho", "0",
+            "--phi", "0", "--lam=-20:20"]
+
+# run the command line of the flexkin found first on sys.path (``root`` prepended when given)
+RUNNER = ("import sys\n"
+          "root = sys.argv[1]\n"
+          "if root:\n"
+          "    sys.path.insert(0, root)\n"
+          "from flexkin.studies.cli import main\n"
+          "sys.exit(main(sys.argv[2:]))\n")
+
+
+def run_job(out: Path, *, root: str = "", cache_dir: str | None = None,
+            png: bool = True) -> dict:
+    """Run the main job once in a fresh process; its wall time and recorded timings."""
+    env = dict(os.environ)
+    if cache_dir is not None:
+        env["NUMBA_CACHE_DIR"] = cache_dir
+    argv = [*MAIN_JOB, "--out", str(out), "--quiet"] + ([] if png else ["--no-png"])
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-c", RUNNER, root, *argv], env=env,
+                          capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise SystemExit(f"the main job failed (exit {proc.returncode}):\n{proc.stderr}")
+    meta = json.loads((out / "diagram.json").read_text(encoding="utf-8"))["meta"]
+    timings = dict(meta.get("timings_s") or {})
+    timings.setdefault("explore", meta.get("time_explore_s"))
+    return {"wall": wall, "timings": timings, "stderr": proc.stderr}
+
+
+def warm(repeats: int) -> None:
+    with tempfile.TemporaryDirectory(prefix="bench_cli_") as tmp:
+        out = Path(tmp) / "out"
+        run_job(out)  # fills numba's cache (and the OS file cache)
+        rows = []
+        for _ in range(repeats):
+            r = run_job(out)
+            t = r["timings"]
+            main_total = t.get("total")
+            startup = r["wall"] - main_total if main_total is not None else float("nan")
+            rows.append({
+                "start+imports": startup + t.get("import", 0.0),
+                "kernels": t.get("kernels", float("nan")),
+                "explore": t["explore"],
+                "write": t.get("write", float("nan")),
+                "figures": t.get("figures", float("nan")),
+                "wall": r["wall"],
+            })
+    cols = ["start+imports", "kernels", "explore", "write", "figures", "wall"]
+    print(f"warm main job: flexkin {' '.join(MAIN_JOB)} --out DIR   ({repeats} runs)")
+    print("| run | " + " | ".join(f"{c} (s)" for c in cols) + " | wall / explore |")
+    print("|---|" + "---:|" * (len(cols) + 1))
+    for i, row in enumerate(rows, 1):
+        print(f"| {i} | " + " | ".join(f"{row[c]:.2f}" for c in cols)
+              + f" | {row['wall'] / row['explore']:.2f} |")
+    med = {c: statistics.median(r[c] for r in rows) for c in cols}
+    print("| median | " + " | ".join(f"{med[c]:.2f}" for c in cols)
+          + f" | {statistics.median(r['wall'] / r['explore'] for r in rows):.2f} |")
+    print("start+imports: interpreter start and every import (wall time minus the command's own"
+          " total, plus the imports it times); kernels: loading the compiled kernels from"
+          " numba's cache.")
+
+
+def cold(repeats: int, baseline: str | None) -> None:
+    with tempfile.TemporaryDirectory(prefix="bench_cli_cold_") as tmp:
+        tmp = Path(tmp)
+        trees = {"this tree": ""}
+        if baseline:
+            base_root = tmp / "baseline"
+            (base_root / "flexkin").mkdir(parents=True)
+            archive = subprocess.run(["git", "-C", str(ROOT), "archive", baseline],
+                                     check=True, capture_output=True).stdout
+            subprocess.run(["tar", "-x", "-C", str(base_root / "flexkin")], input=archive,
+                           check=True)
+            trees = {f"baseline {baseline}": str(base_root), **trees}
+        walls = {name: [] for name in trees}
+        warms = {name: [] for name in trees}
+        for i in range(repeats):
+            for name, root in trees.items():
+                cache = tmp / f"cache_{len(walls[name])}_{abs(hash(name))}"
+                out = tmp / "out"
+                walls[name].append(run_job(out, root=root, cache_dir=str(cache),
+                                           png=False)["wall"])
+                warms[name].append(run_job(out, root=root, cache_dir=str(cache),
+                                           png=False)["wall"])
+    print(f"cold main job (fresh NUMBA_CACHE_DIR each run, --no-png), {repeats} runs each")
+    print("| tree | cold wall (s), median | warm wall (s), median | cold - warm (s) |")
+    print("|---|---:|---:|---:|")
+    compile_time = {}
+    for name in trees:
+        c, w = statistics.median(walls[name]), statistics.median(warms[name])
+        compile_time[name] = c - w
+        print(f"| {name} | {c:.1f} | {w:.1f} | {c - w:.1f} |")
+    if baseline:
+        base = f"baseline {baseline}"
+        print(f"compile time (cold - warm), this tree / {base}: "
+              f"{compile_time['this tree'] / compile_time[base]:.2f}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repeats", type=int, default=5, help="runs per tree (default: 5)")
+    ap.add_argument("--cold", action="store_true", help="measure the cold compile instead")
+    ap.add_argument("--baseline", metavar="REF",
+                    help="with --cold: also run the tree of git commit REF")
+    args = ap.parse_args()
+    if args.cold:
+        cold(args.repeats, args.baseline)
+    else:
+        warm(args.repeats)
+
+
+if __name__ == "__main__":
+    main()
