@@ -87,13 +87,14 @@ def warm(repeats: int) -> None:
             startup = r["wall"] - main_total if main_total is not None else float("nan")
             rows.append({
                 "start+imports": startup + t.get("import", 0.0),
+                "setup": t.get("setup", float("nan")),
                 "kernels": t.get("kernels", float("nan")),
                 "explore": t["explore"],
                 "write": t.get("write", float("nan")),
                 "figures": t.get("figures", float("nan")),
                 "wall": r["wall"],
             })
-    cols = ["start+imports", "kernels", "explore", "write", "figures", "wall"]
+    cols = ["start+imports", "setup", "kernels", "explore", "write", "figures", "wall"]
     print(f"warm main job: flexkin {' '.join(MAIN_JOB)} --out DIR   ({repeats} runs)")
     print("| run | " + " | ".join(f"{c} (s)" for c in cols) + " | wall / explore |")
     print("|---|" + "---:|" * (len(cols) + 1))
@@ -104,8 +105,8 @@ def warm(repeats: int) -> None:
     print("| median | " + " | ".join(f"{med[c]:.2f}" for c in cols)
           + f" | {statistics.median(r['wall'] / r['explore'] for r in rows):.2f} |")
     print("start+imports: interpreter start and every import (wall time minus the command's own"
-          " total, plus the imports it times); kernels: loading the compiled kernels from"
-          " numba's cache.")
+          " total, plus the imports it times); setup: model, path, options, output directory and"
+          " start point; kernels: loading the compiled kernels from numba's cache.")
 
 
 def cold(repeats: int, baseline: str | None) -> None:

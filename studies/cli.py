@@ -383,8 +383,8 @@ def add_path_options(p, branch_word: str, lam_defaults: str) -> None:
                    help="fixed azimuth of the path, rad or deg (default: 0 on the vertical and "
                         "radial paths)")
     p.add_argument("--z", metavar="Z",
-                   help="fixed height of the path, a length (required on the circle and "
-                        "radial paths)")
+                   help="fixed height of the path, a length (default: none, required on the "
+                        "circle and radial paths)")
     p.add_argument("--lam0", metavar="LAM0",
                    help="start value of the path parameter: a length (z, rho), or an angle "
                         f"(phi: rad, or deg) (default: {lam_defaults}")
@@ -822,7 +822,10 @@ def main(argv=None) -> int:
     except Exception as e:  # noqa: BLE001  (the last resort: a bug, never a traceback)
         if os.environ.get("FLEXKIN_TRACEBACK"):
             raise
-        where = f" in {e.__traceback__.tb_frame.f_code.co_name}" if e.__traceback__ else ""
+        import traceback
+        frames = traceback.extract_tb(e.__traceback__)
+        where = (f" in {frames[-1].name} ({os.path.basename(frames[-1].filename)}:"
+                 f"{frames[-1].lineno})" if frames else "")
         msg = " ".join(str(e).split())
         return _fail(prog, args, f"internal error ({type(e).__name__}{where}: {msg}); this is a "
                                  f"bug in flexkin, please report it with the command line "
