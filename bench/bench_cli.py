@@ -16,7 +16,10 @@ user runs it. Two modes:
   wall time / exploration time (the target is at most 2).
 * ``--cold``: every run gets a fresh, empty ``NUMBA_CACHE_DIR``, so the
   numerical kernels are compiled from scratch (``--no-png``: figures are not
-  part of the compile cost). With ``--baseline REF`` the same job also runs on
+  part of the compile cost); the compile time is the cold wall time minus the
+  warm one (the same job again on the now filled cache). A second table
+  compiles every kernel of ``continuation/_kernels.py`` in a fresh process and
+  cache and gives the time of each first call. With ``--baseline REF`` the same job also runs on
   the tree of the git commit REF (extracted with ``git archive`` into a
   temporary directory that is put first on ``sys.path``), runs alternating, and
   the table gives the ratio of the medians (this tree / REF).
@@ -75,6 +78,41 @@ def run_job(out: Path, *, root: str = "", cache_dir: str | None = None,
     return {"wall": wall, "timings": timings, "stderr": proc.stderr}
 
 
+# compile every kernel of continuation/_kernels.py once, in the order a run needs them, and
+# print the seconds each first call takes (compilation: the cache directory is empty)
+KERNEL_COMPILE = """\
+import json, sys, time
+root = sys.argv[1]
+if root:
+    sys.path.insert(0, root)
+import numpy as np
+from flexkin.continuation import _kernels as K, trace
+tp = trace(lambda x, y, z: [x * x + y * y - z, x * y], 3)
+a = tp.args()
+m, n, nn = 3, 2, tp.n_nodes
+T = np.zeros((nn, 21)); G = np.zeros((nn, m)); r = np.zeros(n); J = np.zeros((n, m))
+x = np.ones(m); t = np.array([0.0, 0.0, 1.0]); LU = np.zeros((m, m))
+piv = np.zeros(m, dtype=np.int64); c = np.zeros((21, m)); z3 = np.zeros(3)
+calls = [
+    ("eval_values", lambda: K.eval_values(T, *a, m, tp.out, x, r)),
+    ("eval_jacobian", lambda: K.eval_jacobian(T, G, *a, m, tp.out, x, r, J)),
+    ("eval_series", lambda: K.eval_series(T, *a, m, 20)),
+    ("anm_series", lambda: K.anm_series(T, G, *a, tp.out, x, t, 20, c, LU, piv, r, J)),
+    ("newton_bordered", lambda: K.newton_bordered(T, G, *a, tp.out, x.copy(), t, 1e-10, 10,
+                                                  LU, piv, r, J)),
+    ("bordered_logdets", lambda: K.bordered_logdets(T, G, *a, tp.out, c, z3, z3.copy())),
+    ("horner", lambda: K.horner(c, z3, 0, np.zeros((3, m)))),
+    ("apply_op", lambda: K.apply_op(K.SIN, 0.0, *(np.ones(5) for _ in range(5)))),
+]
+out = {}
+for name, f in calls:
+    t0 = time.perf_counter()
+    f()
+    out[name] = time.perf_counter() - t0
+print(json.dumps(out))
+"""
+
+
 def warm(repeats: int) -> None:
     with tempfile.TemporaryDirectory(prefix="bench_cli_") as tmp:
         out = Path(tmp) / "out"
@@ -123,8 +161,13 @@ def cold(repeats: int, baseline: str | None) -> None:
             trees = {f"baseline {baseline}": str(base_root), **trees}
         walls = {name: [] for name in trees}
         warms = {name: [] for name in trees}
+        kernels = {name: [] for name in trees}
         for i in range(repeats):
             for name, root in trees.items():
+                env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp / f"kcache_{i}_{abs(hash(name))}"))
+                proc = subprocess.run([sys.executable, "-c", KERNEL_COMPILE, root], env=env,
+                                      capture_output=True, text=True, check=True)
+                kernels[name].append(json.loads(proc.stdout.strip().splitlines()[-1]))
                 cache = tmp / f"cache_{len(walls[name])}_{abs(hash(name))}"
                 out = tmp / "out"
                 walls[name].append(run_job(out, root=root, cache_dir=str(cache),
@@ -139,10 +182,25 @@ def cold(repeats: int, baseline: str | None) -> None:
         c, w = statistics.median(walls[name]), statistics.median(warms[name])
         compile_time[name] = c - w
         print(f"| {name} | {c:.1f} | {w:.1f} | {c - w:.1f} |")
+    print()
+    print("compiling every kernel of continuation/_kernels.py (first call each, fresh cache "
+          "directory), median seconds")
+    names = list(kernels["this tree"][0])
+    print("| kernel | " + " | ".join(trees) + " |")
+    print("|---|" + "---:|" * len(trees))
+    for k in [*names, "all"]:
+        cells = []
+        for name in trees:
+            vals = [sum(d.values()) if k == "all" else d[k] for d in kernels[name]]
+            cells.append(f"{statistics.median(vals):.2f}")
+        print(f"| {k} | " + " | ".join(cells) + " |")
     if baseline:
         base = f"baseline {baseline}"
-        print(f"compile time (cold - warm), this tree / {base}: "
+        all_this = statistics.median(sum(d.values()) for d in kernels["this tree"])
+        all_base = statistics.median(sum(d.values()) for d in kernels[base])
+        print(f"main job compile time (cold - warm), this tree / {base}: "
               f"{compile_time['this tree'] / compile_time[base]:.2f}")
+        print(f"all kernels compile time, this tree / {base}: {all_this / all_base:.2f}")
 
 
 def main() -> None:

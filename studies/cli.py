@@ -284,7 +284,7 @@ class Timings:
 
 
 # --- the compiled kernels ---------------------------------------------------------------
-COMPILE_NOTICE = ("compiling numerical kernels, first run only (about 30-60 s; later runs "
+COMPILE_NOTICE = ("compiling numerical kernels, first run only (some 10-30 s; later runs "
                   "load them from numba's cache) ...")
 
 # the kernels every continuation calls from Python (the others are compiled into them)
@@ -321,7 +321,7 @@ def load_kernels(notify) -> None:
     """
     import threading
 
-    from ..continuation import Problem, continue_branch
+    from ..continuation import Problem, continue_branch, trace
 
     told = threading.Event()
 
@@ -339,6 +339,7 @@ def load_kernels(notify) -> None:
         unit_circle = Problem(lambda u, lam: [u[0] ** 2 + lam ** 2 - 1.0], 1)
         branch = continue_branch(unit_circle, [1.0], 0.0, lam_range=(-2.0, 2.0), max_steps=3)
         branch.sample(3)
+        trace(lambda x, y: [x * x + y * y - 1.0], 2).series([[1.0, 0.0], [0.0, 1.0]])
     finally:
         timer.cancel()
 
