@@ -13,7 +13,8 @@ user runs it. Two modes:
   (measured here, around the subprocess) with the timings the command records
   in ``diagram.json`` (``meta["timings_s"]``): interpreter start and imports,
   kernel load, exploration, writing the files, figures; and gives the ratio
-  wall time / exploration time (the target is at most 2).
+  wall time / exploration time (the target is at most 2). With ``--baseline
+  REF`` the tree of REF runs interleaved and its median wall time is compared.
 * ``--cold``: every run gets a fresh, empty ``NUMBA_CACHE_DIR``, so the
   numerical kernels are compiled from scratch (``--no-png``: figures are not
   part of the compile cost); the compile time is the cold wall time minus the
@@ -21,13 +22,14 @@ user runs it. Two modes:
   compiles every kernel of ``continuation/_kernels.py`` in a fresh process and
   cache and gives the time of each first call. With ``--baseline REF`` the same job also runs on
   the tree of the git commit REF (extracted with ``git archive`` into a
-  temporary directory that is put first on ``sys.path``), runs alternating, and
-  the table gives the ratio of the medians (this tree / REF).
+  temporary directory that is put first on ``sys.path``; the same for the warm
+  mode), runs alternating, and the table gives the ratio of the medians (this
+  tree / REF).
 
 Times on a shared machine vary by 2x or more between runs: quote the ratios of
 one run. Run from the repository root::
 
-    python bench/bench_cli.py [--repeats N]
+    python bench/bench_cli.py [--baseline REF] [--repeats N]
     python bench/bench_cli.py --cold [--baseline REF] [--repeats N]
 
 Nothing here asserts on time.
@@ -113,11 +115,24 @@ print(json.dumps(out))
 """
 
 
-def warm(repeats: int) -> None:
+def _extract(ref: str, dest: Path) -> str:
+    """The tree of git commit ``ref`` as ``dest/flexkin``; returns ``dest`` for sys.path."""
+    (dest / "flexkin").mkdir(parents=True)
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", ref], check=True,
+                             capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(dest / "flexkin")], input=archive, check=True)
+    return str(dest)
+
+
+def warm(repeats: int, baseline: str | None) -> None:
     with tempfile.TemporaryDirectory(prefix="bench_cli_") as tmp:
-        out = Path(tmp) / "out"
+        tmp = Path(tmp)
+        out = tmp / "out"
+        base_root = _extract(baseline, tmp / "baseline") if baseline else None
         run_job(out)  # fills numba's cache (and the OS file cache)
-        rows = []
+        if base_root:
+            run_job(out, root=base_root)
+        rows, base_rows = [], []
         for _ in range(repeats):
             r = run_job(out)
             t = r["timings"]
@@ -132,6 +147,9 @@ def warm(repeats: int) -> None:
                 "figures": t.get("figures", float("nan")),
                 "wall": r["wall"],
             })
+            if base_root:
+                rb = run_job(out, root=base_root)
+                base_rows.append({"wall": rb["wall"], "explore": rb["timings"]["explore"]})
     cols = ["start+imports", "setup", "kernels", "explore", "write", "figures", "wall"]
     print(f"warm main job: flexkin {' '.join(MAIN_JOB)} --out DIR   ({repeats} runs)")
     print("| run | " + " | ".join(f"{c} (s)" for c in cols) + " | wall / explore |")
@@ -145,6 +163,13 @@ def warm(repeats: int) -> None:
     print("start+imports: interpreter start and every import (wall time minus the command's own"
           " total, plus the imports it times); setup: model, path, options, output directory and"
           " start point; kernels: loading the compiled kernels from numba's cache.")
+    if base_rows:
+        bw = statistics.median(r["wall"] for r in base_rows)
+        be = statistics.median(r["explore"] for r in base_rows)
+        print()
+        print(f"baseline {baseline}, same runs interleaved: median wall {bw:.2f} s, its recorded"
+              f" exploration {be:.2f} s (kernel load included); wall this tree / baseline: "
+              f"{med['wall'] / bw:.2f}")
 
 
 def cold(repeats: int, baseline: str | None) -> None:
@@ -152,13 +177,7 @@ def cold(repeats: int, baseline: str | None) -> None:
         tmp = Path(tmp)
         trees = {"this tree": ""}
         if baseline:
-            base_root = tmp / "baseline"
-            (base_root / "flexkin").mkdir(parents=True)
-            archive = subprocess.run(["git", "-C", str(ROOT), "archive", baseline],
-                                     check=True, capture_output=True).stdout
-            subprocess.run(["tar", "-x", "-C", str(base_root / "flexkin")], input=archive,
-                           check=True)
-            trees = {f"baseline {baseline}": str(base_root), **trees}
+            trees = {f"baseline {baseline}": _extract(baseline, tmp / "baseline"), **trees}
         walls = {name: [] for name in trees}
         warms = {name: [] for name in trees}
         kernels = {name: [] for name in trees}
@@ -208,12 +227,12 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5, help="runs per tree (default: 5)")
     ap.add_argument("--cold", action="store_true", help="measure the cold compile instead")
     ap.add_argument("--baseline", metavar="REF",
-                    help="with --cold: also run the tree of git commit REF")
+                    help="also run the tree of git commit REF (interleaved)")
     args = ap.parse_args()
     if args.cold:
         cold(args.repeats, args.baseline)
     else:
-        warm(args.repeats)
+        warm(args.repeats, args.baseline)
 
 
 if __name__ == "__main__":

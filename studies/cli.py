@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import json
 import logging
 import math
@@ -26,6 +27,7 @@ import shlex
 import sys
 import tempfile
 import time
+import warnings
 from pathlib import Path as FsPath
 
 import numpy as np
@@ -82,6 +84,7 @@ class ComputationError(Exception):
     """The computation failed: reported in one line, exit code 1."""
 
 
+@functools.lru_cache(maxsize=None)
 def version() -> str:
     """The installed flexkin version (or the one in the source tree's pyproject.toml)."""
     from importlib import metadata
@@ -803,6 +806,15 @@ def main(argv=None) -> int:
     logger = logging.getLogger("flexkin")
     handler = _LogToStderr(prog)
     logger.addHandler(handler)
+    caught = warnings.catch_warnings()
+    caught.__enter__()
+
+    def one_line_warning(message, category, filename, lineno, file=None, line=None):
+        text = " ".join(str(message).split())
+        print(f"{prog}: warning: {category.__name__}: {text} "
+              f"({os.path.basename(filename)}:{lineno})", file=sys.stderr)
+
+    warnings.showwarning = one_line_warning
     try:
         try:
             args = build_parser().parse_args(argv)
@@ -833,6 +845,7 @@ def main(argv=None) -> int:
                                  f"(FLEXKIN_TRACEBACK=1 shows the traceback)", 1)
     finally:
         logger.removeHandler(handler)
+        caught.__exit__(None, None, None)
 
 
 def _fail(prog, args, message, code) -> int:

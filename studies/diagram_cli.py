@@ -26,7 +26,6 @@ import argparse
 import math
 import shlex
 import sys
-from pathlib import Path as FsPath
 
 import numpy as np
 

@@ -105,7 +105,11 @@ def three_us_start(mechanism: ThreeUS, path, lam0: float) -> tuple[np.ndarray, s
     families = screw_motion_branches(z0, mechanism.R, mechanism.alpha)
     if rho0 <= 1e-12 * mechanism.R:
         t1, t2 = families["plus_zero"]
-        return screw_motion_state(t1, t2), "Appendix B screw motion, family plus_zero"
+        u0 = screw_motion_state(t1, t2)
+        if not np.all(np.isfinite(u0)):
+            raise NoStartError(f"no screw-motion start at {where}: the Appendix B closed form "
+                               f"is not finite for {mechanism.label()} (overflow); pass --guess")
+        return u0, "Appendix B screw motion, family plus_zero"
     problem = mechanism.problem(radial(phi0, z0))
     for name in ("plus_zero", "plus_pi", "minus_zero", "minus_pi"):
         t1, t2 = families[name]

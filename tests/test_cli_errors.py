@@ -228,6 +228,16 @@ def test_non_integer_max_branches_names_the_option(tmp_path, no_computation):
             in one_line_error(stderr, "diagram"))
 
 
+def test_overflowing_parameter_has_no_start(tmp_path):
+    # R = 1e300 overflows the closed-form start: said so, instead of "`u` must be finite"
+    rc, stdout, stderr = run(["trace", "--param", "R=1e300", "--no-png", "--out",
+                              str(tmp_path / "o")])
+    assert rc == 2
+    line = one_line_error(stderr, "trace")
+    assert "the Appendix B closed form is not finite" in line and "pass --guess" in line
+    assert not (tmp_path / "o").exists()
+
+
 # --- failures during the computation ------------------------------------------------------
 def test_incomplete_diagram_exits_1(tmp_path, monkeypatch):
     """Tangent rays that could not be followed (the --param alpha=180deg case) make the

@@ -8,8 +8,6 @@ import os
 import subprocess
 import sys
 
-import pytest
-
 from flexkin.studies import cli
 from flexkin.studies.cli import main
 
