@@ -795,8 +795,8 @@ def main(argv=None) -> int:
     int
         0 on success; 1 if the computation failed (no convergence, an incomplete
         diagram, an output file that could not be written, an internal error);
-        2 for bad input; 130 if interrupted. ``--help`` and ``--version`` print
-        and return 0.
+        2 for bad input; 130 if interrupted; 141 if stdout was closed by its
+        reader. ``--help`` and ``--version`` print and return 0.
     """
     timings = Timings()
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -832,6 +832,11 @@ def main(argv=None) -> int:
         return _fail(prog, args, f"the computation failed: {e}", 1)
     except KeyboardInterrupt:
         return _fail(prog, args, "interrupted", 130)
+    except BrokenPipeError:  # stdout closed by the reader (``flexkin ... | head -1``)
+        with contextlib.suppress(AttributeError, OSError, ValueError):
+            # no second error when Python flushes stdout at exit
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, as the shell reports a process ended by a closed pipe
     except Exception as e:  # noqa: BLE001  (the last resort: a bug, never a traceback)
         if os.environ.get("FLEXKIN_TRACEBACK"):
             raise

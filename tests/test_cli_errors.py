@@ -7,6 +7,8 @@ import importlib
 import io
 import json
 import os
+import subprocess
+import sys
 import tempfile
 
 import numpy as np
@@ -297,3 +299,14 @@ def test_every_option_documents_its_default(command):
     text = " ".join(stdout.split())
     for unit in ("lengths", "radians", "deg"):
         assert unit in text
+
+
+def test_closed_stdout_is_not_an_internal_error(tmp_path):
+    """``flexkin trace | head -1``: the reader closes the pipe before the summary."""
+    proc = subprocess.Popen([sys.executable, "-m", "flexkin.studies.cli", "trace",
+                             "--max-steps", "2", "--no-png", "--out", str(tmp_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()
+    stderr = proc.stderr.read().decode()
+    assert proc.wait(timeout=300) == 141
+    assert stderr == ""
