@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from flexkin.studies.cli import main, parse_number, parse_range, version
+from flexkin.studies.cli import load_kernels, main, parse_number, parse_range, version
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -23,6 +23,7 @@ def _strict_json(path):
 def default_trace(tmp_path_factory):
     """``flexkin trace`` with no options, run in a fresh directory (default --out out/)."""
     cwd = tmp_path_factory.mktemp("trace")
+    load_kernels(lambda message: None)  # no first-run compile notice on stderr
     so, se = io.StringIO(), io.StringIO()
     with pytest.MonkeyPatch.context() as mp:
         mp.chdir(cwd)

@@ -304,7 +304,7 @@ def test_every_option_documents_its_default(command):
 def test_closed_stdout_is_not_an_internal_error(tmp_path):
     """``flexkin trace | head -1``: the reader closes the pipe before the summary."""
     proc = subprocess.Popen([sys.executable, "-m", "flexkin.studies.cli", "trace",
-                             "--max-steps", "2", "--no-png", "--out", str(tmp_path)],
+                             "--max-steps", "2", "--no-png", "--quiet", "--out", str(tmp_path)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     proc.stdout.close()
     stderr = proc.stderr.read().decode()

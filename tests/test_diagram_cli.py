@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from flexkin.continuation.diagram import Diagram
-from flexkin.studies.cli import main, version
+from flexkin.studies.cli import load_kernels, main, version
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 L = 10.0 * math.sqrt(2.0)
@@ -28,6 +28,7 @@ def run(argv):
 @pytest.fixture(scope="module")
 def vertical_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("diagram")
+    load_kernels(lambda message: None)  # no first-run compile notice on stderr
     rc, stdout, stderr = run([*ARGV, "--out", str(out)])
     return {"rc": rc, "stdout": stdout, "stderr": stderr, "out": out}
 
