@@ -66,7 +66,8 @@ def add_metrics_parser(sub) -> argparse.ArgumentParser:
         epilog=METRICS_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     d.add_argument("model", metavar="MODEL", nargs="?", default="three-us",
                    help=f"model name (default: %(default)s; {models_help})")
-    _dcli.add_path_options(d, branch_word="branches stop")
+    _dcli.add_path_options(d, branch_word="branches stop",
+                           lam_defaults="per path, see 'paths' in flexkin diagram --help)")
     _dcli.add_engine_options(d, max_steps_help="maximum number of steps per branch "
                                                "(default: %(default)s)")
     d.add_argument("--max-branches", type=int, default=200,
@@ -135,7 +136,7 @@ def cmd_metrics(args, argv) -> int:
     from ..errors import InputError, NumericalError
 
     cli = _dcli._cli
-    spec, mechanism, path, lam0, options, u0, start = _dcli._diagram_setup(args)
+    spec, mechanism, path, lam0, options = _dcli._diagram_setup(args)
     problem = mechanism.problem(path)
     lam_name = problem.lam_name
     lam_angle = lam_name in cli.ANGLE_COORDS
@@ -151,11 +152,9 @@ def cmd_metrics(args, argv) -> int:
         acts = actuation_choices(mechanism, choice)
     except (InputError, TypeError) as e:
         raise cli.UsageError(f"--actuation: {e}") from None
-    out = FsPath(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise cli.UsageError(f"cannot create the output directory {str(out)!r}: {e}") from None
+    cli.prepare_run(args, f"{cli.PROG} metrics", args.timings)  # --out checked, kernels loaded
+    out = args.out_dir
+    u0, start = _dcli._diagram_start(args, spec, mechanism, path, lam0)
 
     t0 = time.perf_counter()
     bar, callback = _dcli._progress(args)

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from flexkin.continuation.diagram import Diagram
-from flexkin.studies.cli import main, version
+from flexkin.studies.cli import load_kernels, main, version
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 L = 10.0 * math.sqrt(2.0)
@@ -28,6 +28,7 @@ def run(argv):
 @pytest.fixture(scope="module")
 def vertical_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("diagram")
+    load_kernels(lambda message: None)  # no first-run compile notice on stderr
     rc, stdout, stderr = run([*ARGV, "--out", str(out)])
     return {"rc": rc, "stdout": stdout, "stderr": stderr, "out": out}
 
@@ -100,7 +101,7 @@ def test_help_lists_the_subcommand():
     (["--guess", "1,2"], "--guess must have 6 comma-separated values"),
     (["--samples", "1"], "--samples must be an integer >= 2"),
     (["nomodel"], "unknown model 'nomodel'"),
-    (["--order", "1"], "invalid option"),
+    (["--order", "1"], "--order must be an integer in [2, 60], got 1"),
 ])
 def test_bad_input_is_one_line_and_exit_code_2(argv, message, tmp_path):
     rc, stdout, stderr = run(["diagram", *argv, "--out", str(tmp_path / "o")])
