@@ -10,8 +10,11 @@ is the power series ``U(a) = sum_k a^k U_k`` in the pseudo-arc-length
 with one LU factorisation of the bordered matrix per step (the bordering row is
 the previous tangent; the component along ``U1`` is removed after each solve)
 and ``R_k`` from the Taylor-mode tape of the residual. The step length comes
-from the series itself, ``a* = (eps ||U_1|| / ||U_K||)^(1/(K-1))``, and the step
-end is corrected by Newton's method when its residual exceeds ``tol``.
+from the series itself, ``a* = (eps ||U_1|| / ||U_K||)^(1/(K-1))``, shortened
+until the residual max-norm of the polynomial, sampled inside the step and at
+its end, is at most ``residual_tol`` (the accuracy guarantee of every segment,
+default 1e-10); the step end is corrected by Newton's method when its residual
+exceeds ``tol``.
 
 :class:`ANMContinuer` is an iterator over steps with explicit state;
 :func:`continue_branch` drives it and returns a :class:`~continuation.branch.Branch`.
@@ -37,6 +40,12 @@ from ..errors import InputError, InputTypeError
 log = logging.getLogger("flexkin.continuation")
 
 
+#: Fractions of a step at which the residual bound ``residual_tol`` is checked
+#: (the truncation error grows like ``a^(K+1)``, so the end dominates; the
+#: interior points catch residuals that are not monotone along the step).
+RESIDUAL_SAMPLES = np.array([0.25, 0.5, 0.75, 0.9, 1.0])
+
+
 def _real(name, v, *, positive=False, allow_inf=False):
     if isinstance(v, bool) or not isinstance(v, numbers.Real) or math.isnan(v) \
             or (not allow_inf and math.isinf(v)):
@@ -55,9 +64,19 @@ class ANMOptions:
     order : int
         Truncation order ``K`` of the series (>= 2).
     eps : float
-        Accuracy threshold of the step length formula (> 0).
+        Accuracy threshold of the step length formula (> 0): the first
+        estimate of each step, ``a* = (eps ||U_1|| / ||U_K||)^(1/(K-1))``.
     tol : float
-        Residual max-norm above which a step end is corrected by Newton (> 0).
+        Residual max-norm above which a step end is corrected by Newton (> 0),
+        and the tolerance of that correction.
+    residual_tol : float or None
+        The accuracy guarantee of the branch: the residual max-norm
+        ``max_i |R_i(U(a))|`` of every segment polynomial, sampled at the
+        fractions :data:`RESIDUAL_SAMPLES` of the step (its end included, before
+        any correction), is at most ``residual_tol``; a step that exceeds it is
+        shortened before it is taken. ``None`` switches the bound off (steps
+        from ``eps`` alone, the polynomial then being only as accurate as the
+        series truncation at ``a*``). Default 1e-10.
     max_steps : int
         Maximum number of steps.
     lam_range : (float, float) or None
@@ -87,6 +106,7 @@ class ANMOptions:
     order: int = 20
     eps: float = 1e-6
     tol: float = 1e-10
+    residual_tol: float | None = 1e-10
     max_steps: int = 1000
     lam_range: tuple | None = None
     box: tuple | None = None
@@ -105,6 +125,8 @@ class ANMOptions:
             raise InputError(f"`order` must be an integer >= 2, got {o!r}")
         _real("eps", self.eps, positive=True)
         _real("tol", self.tol, positive=True)
+        if self.residual_tol is not None:
+            _real("residual_tol", self.residual_tol, positive=True)
         ms = self.max_steps
         if isinstance(ms, bool) or not isinstance(ms, (int, np.integer)) or ms < 1:
             raise InputError(f"`max_steps` must be an integer >= 1, got {ms!r}")
@@ -407,6 +429,7 @@ class ANMContinuer:
                 self._det_sign = sign
         a = step_length(coeffs, opts.eps)
         a = min(a, opts.max_step)
+        stepping_over = False
         if opts.bifurcations != "off":
             # power-series analysis: the last coefficients of the series point at a
             # singular point just ahead (geometric progression, ratio a_b)
@@ -420,6 +443,11 @@ class ANMContinuer:
                     return None
                 if done is not None:  # step over the point on the cleaned series
                     coeffs, a = done
+                    stepping_over = True
+        if opts.residual_tol is not None and not stepping_over:
+            a = self._residual_bounded(coeffs, a)
+            if a is None:
+                return None
         longest = self._longest
         collapse = st.step >= 3 and a < opts.collapse * longest
         self._longest = max(longest, a)
@@ -451,7 +479,14 @@ class ANMContinuer:
         if final is not None and a <= 1e-14 * max(1.0, float(np.max(np.abs(st.U)))):
             self._stop(final)
             return None
-        # end point and its correction
+        # end point and its correction: a step end whose residual exceeds tol (and a
+        # tenth of residual_tol, so that the next segment starts well inside the
+        # bound) is corrected, to a tenth of that threshold
+        if opts.residual_tol is None:
+            trigger = target = opts.tol
+        else:
+            trigger = min(opts.tol, 0.1 * opts.residual_tol)
+            target = 0.1 * trigger
         for attempt in range(60):
             Ue = seg(a)
             te = seg.unit_tangent(a)
@@ -469,14 +504,16 @@ class ANMContinuer:
                 return None
             c.residual_evaluations += 1
             corr = 0.0
-            if not res0 <= opts.tol:  # (a NaN residual is corrected too)
+            if not res0 <= trigger:  # (a NaN residual is corrected too)
                 border = te
                 if final is Termination.LAM_RANGE:
                     border = np.zeros_like(te)
                     border[-1] = 1.0  # keep lam on the bound
                     Ue[-1] = hit[2]
                 U_before = Ue.copy()
-                status, its, res, _ = ws.correct(Ue, border, opts.tol, opts.max_newton)
+                status, its, res, _ = ws.correct(Ue, border, target, opts.max_newton)
+                if status == -3 and res <= trigger:
+                    status = -1  # (the tighter target is a margin, not a requirement)
                 c.corrections += 1
                 c.newton_iterations += its
                 c.jacobian_evaluations += its + 1
@@ -529,6 +566,48 @@ class ANMContinuer:
         elif st.step >= opts.max_steps:
             self._stop(Termination.MAX_STEPS)
         return seg
+
+    def _residual_bounded(self, coeffs, a):
+        """The longest step ``<= a`` whose polynomial satisfies the residual bound.
+
+        The residual max-norm ``|R(U(a'))|`` is evaluated at the fractions
+        :data:`RESIDUAL_SAMPLES` of the step (compiled Horner evaluation and the
+        compiled order-0 residual); while one of them exceeds
+        ``options.residual_tol`` the step is shortened with the truncation model
+        ``|R(U(a'))| ~ C a'^(K+1)`` (by a factor in [0.1, 0.9]). A sample outside
+        the residual's domain halves the step. Returns the step, or ``None``
+        after stopping the branch (``STEP_TOO_SMALL``) when the bound needs a
+        step below ``min_step``.
+        """
+        opts = self.options
+        rtol = opts.residual_tol
+        fr = RESIDUAL_SAMPLES
+        seg = Segment(coeffs, a, 0.0)
+        probe = self._probe
+        worst = math.nan
+        while a >= opts.min_step:
+            pts = seg(fr * a)
+            try:
+                r = np.array([probe.residual(U) for U in pts])
+            except TaylorDomainError:
+                a *= 0.5
+                continue
+            self.counters.residual_evaluations += fr.size
+            if not np.all(np.isfinite(r)):
+                a *= 0.5
+                continue
+            worst = float(np.max(r))
+            if worst <= rtol:
+                return a
+            over = r > rtol
+            g = float(np.min((rtol / r[over]) ** (1.0 / (opts.order + 1))))
+            a *= min(0.9, max(0.1, 0.95 * g))
+            self.counters.residual_shortenings += 1
+        self._stop(Termination.STEP_TOO_SMALL,
+                   f"{Termination.STEP_TOO_SMALL.value}: the residual bound residual_tol = "
+                   f"{rtol:.1e} needs a step below min_step = {opts.min_step:.1e} at "
+                   f"{self.problem.lam_name} = {self.state.U[-1]:.10g} (residual {worst:.2e})")
+        return None
 
     def _end_at(self, U, t, s_end) -> bool:
         """Stop the branch at the bifurcation point ``U`` (the segments already end there)."""
@@ -737,7 +816,8 @@ def continue_branch(problem: Problem, u0, lam0, direction=1, *, order=20, eps=1e
     direction : {+1, -1}
         Initial direction in ``lam``.
     order, eps, tol, max_steps, lam_range, box
-        See :class:`ANMOptions`; further options as keyword arguments.
+        See :class:`ANMOptions`; further options (``residual_tol``, the residual
+        bound along every segment, ...) as keyword arguments.
     events : sequence of callables ``g(u, lam)``
         Located on the branch (:attr:`Branch.events`).
     callback : callable, optional

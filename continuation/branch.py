@@ -41,6 +41,7 @@ class Counters:
     series_orders: int = 0
     corrections: int = 0
     newton_iterations: int = 0
+    residual_shortenings: int = 0
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)

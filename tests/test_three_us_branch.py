@@ -50,8 +50,10 @@ def test_branch_matches_appendix_b(alpha):
 
 @pytest.mark.parametrize("alpha", [np.pi / 2, 2 * np.pi / 3, np.pi / 3])
 def test_default_options_take_few_steps(alpha):
+    """At the defaults (K = 20, residual bound 1e-10 along every segment) the branch
+    up through the fold and down to z = 0 takes at most 30 steps."""
     m, b = trace(alpha)
-    assert b.counters.steps <= 15
+    assert b.counters.steps <= 30
     p = b.problem
     for seg in b.segments:
         assert np.max(np.abs(p.residual_U(seg.start))) <= 1e-10
@@ -72,8 +74,10 @@ def test_series_signal_finds_the_multiple_point():
     """At K = 10, eps = 1e-10 the steps shrink geometrically towards the planar
     configuration (the series radius collapses onto it): the geometric
     progression of the last coefficients points at it, the cleaned series
-    crosses it, and it is located there (before any determinant sign change)."""
-    m, b = trace(np.pi / 2, order=10, eps=1e-10, max_steps=500, bifurcations="stop")
+    crosses it, and it is located there (before any determinant sign change).
+    The residual bound is off: it shortens the steps in another pattern."""
+    m, b = trace(np.pi / 2, order=10, eps=1e-10, max_steps=500, bifurcations="stop",
+                 residual_tol=None)
     assert b.termination is Termination.BIFURCATION
     (bp,) = b.bifurcations
     assert bp.info["detected_by"].startswith("series")
