@@ -46,6 +46,14 @@ log = logging.getLogger("flexkin.continuation")
 RESIDUAL_SAMPLES = np.array([0.25, 0.5, 0.75, 0.9, 1.0])
 
 
+#: Largest ``eps`` accepted (with the residual bound on, ``eps`` only gives the
+#: first estimate of each step, which the bound then shortens; measured robust on
+#: the 3-US vertical diagram from 1e-12 to 10).
+EPS_MAX = 1.0
+#: Largest ``eps`` accepted with ``residual_tol=None``.
+EPS_MAX_UNBOUNDED = 1e-4
+
+
 def _real(name, v, *, positive=False, allow_inf=False):
     if isinstance(v, bool) or not isinstance(v, numbers.Real) or math.isnan(v) \
             or (not allow_inf and math.isinf(v)):
@@ -64,8 +72,13 @@ class ANMOptions:
     order : int
         Truncation order ``K`` of the series (>= 2).
     eps : float
-        Accuracy threshold of the step length formula (> 0): the first
-        estimate of each step, ``a* = (eps ||U_1|| / ||U_K||)^(1/(K-1))``.
+        Accuracy threshold of the step length formula, in (0, 1]: the first
+        estimate of each step, ``a* = (eps ||U_1|| / ||U_K||)^(1/(K-1))``,
+        which the residual bound shortens where needed, so that the diagram
+        does not depend on ``eps`` in kind (only in the number of step-length
+        trials). With ``residual_tol=None`` the steps are the ``a*`` themselves
+        and ``eps`` must be <= 1e-4: beyond, the truncation error reaches the
+        bifurcation detectors (e.g. a spurious bifurcation point at eps = 1e-3).
     tol : float
         Residual max-norm above which a step end is corrected by Newton (> 0),
         and the tolerance of that correction.
@@ -90,7 +103,8 @@ class ANMOptions:
         Newton iterations allowed per correction.
     closed_tol : float, optional
         Distance to the start point under which the branch is closed (default
-        ``max(1e-6, 10 eps)``, the accuracy of the series).
+        1e-6; ``max(1e-6, 10 eps)``, the accuracy of the series, when
+        ``residual_tol`` is ``None``).
     collapse : float
         Stop (``STEP_TOO_SMALL``) when a step is shorter than ``collapse`` times
         the longest step of the branch: the series radius collapsing onto a
@@ -124,6 +138,15 @@ class ANMOptions:
         if isinstance(o, bool) or not isinstance(o, (int, np.integer)) or o < 2:
             raise InputError(f"`order` must be an integer >= 2, got {o!r}")
         _real("eps", self.eps, positive=True)
+        if self.residual_tol is None and self.eps > EPS_MAX_UNBOUNDED:
+            raise InputError(
+                f"`eps` must be <= {EPS_MAX_UNBOUNDED:g} when `residual_tol` is None, got "
+                f"{self.eps!r}: without the residual bound the steps are as long as eps "
+                "allows, and beyond that the truncation error of the series (residual "
+                "~1e-2 at eps = 1e-3 on the 3-US) reaches the bifurcation detectors "
+                "(spurious, duplicated or missed points); keep the residual bound on")
+        if self.eps > EPS_MAX:
+            raise InputError(f"`eps` must be in (0, {EPS_MAX:g}], got {self.eps!r}")
         _real("tol", self.tol, positive=True)
         if self.residual_tol is not None:
             _real("residual_tol", self.residual_tol, positive=True)
@@ -138,7 +161,8 @@ class ANMOptions:
         if self.min_step >= self.max_step:
             raise InputError(f"`min_step` must be < `max_step`, got {self.min_step} >= {self.max_step}")
         if self.closed_tol is None:
-            object.__setattr__(self, "closed_tol", max(1e-6, 10.0 * float(self.eps)))
+            object.__setattr__(self, "closed_tol", 1e-6 if self.residual_tol is not None
+                               else max(1e-6, 10.0 * float(self.eps)))
         _real("closed_tol", self.closed_tol, positive=True)
         if not (isinstance(self.collapse, (int, float)) and 0 <= self.collapse < 1):
             raise InputError(f"`collapse` must be a number in [0, 1), got {self.collapse!r}")
