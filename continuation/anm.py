@@ -46,6 +46,12 @@ log = logging.getLogger("flexkin.continuation")
 RESIDUAL_SAMPLES = np.array([0.25, 0.5, 0.75, 0.9, 1.0])
 
 
+#: Largest truncation order accepted. Measured on the 3-US vertical diagram at the
+#: default settings: correct (17 branches, 2 multiple points, 16 folds) up to K = 45,
+#: wrong from K = 50 (18 branches at 50, 2 at 60; at K = 100 coefficients of 1e103,
+#: at K = 200 a special point at lam = 1.4e45); the Taylor arithmetic is tested
+#: against mpmath to order 30.
+ORDER_MAX = 40
 #: Largest ``eps`` accepted (with the residual bound on, ``eps`` only gives the
 #: first estimate of each step, which the bound then shortens; measured robust on
 #: the 3-US vertical diagram from 1e-12 to 10).
@@ -70,7 +76,9 @@ class ANMOptions:
     Parameters
     ----------
     order : int
-        Truncation order ``K`` of the series (>= 2).
+        Truncation order ``K`` of the series, in [2, 40] (:data:`ORDER_MAX`:
+        higher orders leave the range where the double-precision Taylor
+        coefficients are trustworthy).
     eps : float
         Accuracy threshold of the step length formula, in (0, 1]: the first
         estimate of each step, ``a* = (eps ||U_1|| / ||U_K||)^(1/(K-1))``,
@@ -135,8 +143,10 @@ class ANMOptions:
         if self.bifurcations not in ("record", "stop", "off"):
             raise InputError(f"`bifurcations` must be 'record', 'stop' or 'off', got {self.bifurcations!r}")
         o = self.order
-        if isinstance(o, bool) or not isinstance(o, (int, np.integer)) or o < 2:
-            raise InputError(f"`order` must be an integer >= 2, got {o!r}")
+        if isinstance(o, bool) or not isinstance(o, (int, np.integer)) or not 2 <= o <= ORDER_MAX:
+            raise InputError(f"`order` must be an integer in [2, {ORDER_MAX}], got {o!r} (beyond "
+                             f"{ORDER_MAX} the Taylor coefficients leave the range where double "
+                             "precision is trustworthy)")
         _real("eps", self.eps, positive=True)
         if self.residual_tol is None and self.eps > EPS_MAX_UNBOUNDED:
             raise InputError(
@@ -837,6 +847,8 @@ def continue_branch(problem: Problem, u0, lam0, direction=1, *, order=20, eps=1e
     u0 : (n,) array_like
         Start state; corrected by Newton's method at ``lam0``.
     lam0 : float
+        Start parameter value; inside ``lam_range`` if one is given (else
+        :class:`~flexkin.errors.InputError`).
     direction : {+1, -1}
         Initial direction in ``lam``.
     order, eps, tol, max_steps, lam_range, box
@@ -865,6 +877,10 @@ def continue_branch(problem: Problem, u0, lam0, direction=1, *, order=20, eps=1e
     """
     opts = ANMOptions(order=order, eps=eps, tol=tol, max_steps=max_steps, lam_range=lam_range,
                       box=box, **kwargs)
+    lam0 = _real("lam0", lam0)
+    if opts.lam_range is not None and not opts.lam_range[0] <= lam0 <= opts.lam_range[1]:
+        raise InputError(f"`lam0` must lie in `lam_range` = [{opts.lam_range[0]:g}, "
+                         f"{opts.lam_range[1]:g}], got {lam0!r}")
     for g in events:
         if not callable(g):
             raise InputTypeError(f"`events` must be callables g(u, lam), got {type(g).__name__}")

@@ -127,3 +127,19 @@ def test_the_closed_form_measures_see_an_error(mech):
     d = closed_form_distance(V, mech)
     mid = np.abs(np.abs(V[:, -1]) - mech.L / 2) < 1.0
     assert np.all(d[mid] > 5e-8)
+
+
+@pytest.mark.parametrize("order", [2, 40])
+def test_the_ends_of_the_order_range_are_accurate(problem, mech, order):
+    """K = 40 (the largest accepted) and K = 2 trace the screw-motion branch with the
+    same guarantee: fold at z = L, residual bound inside every segment."""
+    u0 = screw_motion_state(*screw_motion_branches(5.0, R, ALPHA)["plus_zero"])
+    lam_range = (0.0, 20.0) if order == 40 else (5.0, 5.5)
+    b = continue_branch(problem, u0, 5.0, lam_range=lam_range, order=order, max_steps=5000)
+    assert b.termination.name == "LAM_RANGE", b.message
+    if order == 40:
+        assert abs(b.folds[0].lam - mech.L) <= 1e-10
+    for seg in b.segments:
+        U = seg(np.linspace(0.0, seg.a_max, 7)[1:-1])
+        assert np.max(np.abs([problem.residual_U(x) for x in U])) <= 1e-10
+    assert np.max(closed_form_distance(b(np.linspace(0, b.length, 301)), mech)) <= 1e-8

@@ -30,6 +30,10 @@ def circle():
     ({"order": -3}, "order", "got -3"),
     ({"order": 2.5}, "order", "got 2.5"),
     ({"order": True}, "order", "got True"),
+    ({"order": 41}, "order", "in [2, 40], got 41"),
+    ({"order": 200}, "order", "in [2, 40], got 200"),
+    ({"residual_tol": -1e-9}, "residual_tol", "got -1e-09"),
+    ({"eps": 2.0}, "eps", "got 2.0"),
     ({"eps": 0}, "eps", "got 0"),
     ({"eps": -1e-6}, "eps", "got -1e-06"),
     ({"eps": float("nan")}, "eps", "got nan"),
@@ -48,6 +52,17 @@ def test_bad_options_raise_valueerror_naming_the_value(circle, kwargs, name, sho
         continue_branch(circle, [1.0], 0.0, **kwargs)
     msg = str(info.value)
     assert f"`{name}" in msg and shown in msg, msg
+
+
+@pytest.mark.parametrize("lam0", [5.0, -0.1, 2.0 + 1e-9])
+def test_lam0_outside_lam_range_raises(circle, lam0):
+    with pytest.raises(ValueError, match=r"`lam0` must lie in `lam_range` = \[0, 2\], got "):
+        continue_branch(circle, [1.0], lam0, lam_range=(0.0, 2.0))
+
+
+def test_lam0_on_a_bound_of_lam_range_is_accepted(circle):
+    b = continue_branch(circle, [1.0], 0.0, lam_range=(0.0, 2.0))
+    assert len(b) >= 1
 
 
 @pytest.mark.parametrize("direction", [0, 2, -0.5, "up"])
