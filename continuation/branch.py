@@ -47,6 +47,10 @@ class Counters:
         return dict(self.__dict__)
 
 
+_GAUSS = np.polynomial.legendre.leggauss(20)
+_PANELS = 8
+
+
 @dataclass(frozen=True, eq=False)
 class Segment:
     """One ANM step: ``U(a) = sum_k coeffs[k] a^k`` for ``0 <= a <= a_max``.
@@ -59,7 +63,7 @@ class Segment:
     a_max : float
         Validity range (the step length).
     s0 : float
-        Arc-length of the segment start along the branch.
+        Pseudo-arc-length of the segment start along the branch.
     rcond : float
         Smallest pivot of the bordered Jacobian relative to its largest entry.
     residual_end : float
@@ -111,6 +115,25 @@ class Segment:
         d = self.derivative(a)
         return d / np.linalg.norm(d)
 
+    def arc_length(self, a=None) -> float:
+        """True (Euclidean) arc length of the curve ``U`` in ``(u, lam)`` from 0 to ``a``.
+
+        ``int_0^a ||U'(x)||_2 dx`` by composite Gauss-Legendre quadrature (8
+        panels of 20 nodes) on the segment polynomial; ``a`` defaults to
+        ``a_max``. The pseudo-arc-length ``a`` itself is the projection
+        ``<U(a) - U(0), U_1>`` on the start tangent, shorter than the true length
+        where the branch turns within the step.
+        """
+        a = self.a_max if a is None else float(a)
+        if a == 0.0:
+            return 0.0
+        x, w = _GAUSS
+        edges = np.linspace(0.0, a, _PANELS + 1)
+        h = np.diff(edges)
+        pts = (edges[:-1, None] + 0.5 * h[:, None] * (x[None, :] + 1.0)).reshape(-1)
+        speed = np.linalg.norm(self.derivative(pts), axis=1).reshape(_PANELS, -1)
+        return float(np.sum(0.5 * h * (speed @ w)))
+
 
 @dataclass(frozen=True)
 class SpecialPoint:
@@ -121,7 +144,7 @@ class SpecialPoint:
     kind : str
         ``"fold"``, ``"event"``, ``"extremum"``, ...
     s : float
-        Arc-length along the branch.
+        Pseudo-arc-length along the branch.
     U : (n + 1,) ndarray
         The point ``(u, lam)``.
     tangent : (n + 1,) ndarray
@@ -187,7 +210,12 @@ def _poly_roots_in(p, a_max, margin=1e-9):
 class Branch:
     """A continuous branch: a string of Taylor segments.
 
-    Evaluate it at any arc-length with ``branch(s)``, at any parameter value
+    Positions along a branch are pseudo-arc-lengths ``s``: the sum of the
+    previous step lengths plus ``a``, the projection of ``U(a) - U(0)`` on the
+    step's start tangent (what the ANM expands in). ``s`` is monotone along the
+    branch but is not its true length; :meth:`arc_length` gives that.
+
+    Evaluate it at any pseudo-arc-length with ``branch(s)``, at any parameter value
     with :meth:`at_lam`; its folds (turning points, ``dlam/da = 0``) and user
     events are located by root finding on the segment polynomials, then refined
     by re-expansion of the series at the root.
@@ -234,8 +262,47 @@ class Branch:
 
     @property
     def length(self) -> float:
-        """Total pseudo-arc-length."""
+        """Total pseudo-arc-length ``s`` (the sum of the step lengths ``a_max``).
+
+        Each step's ``a`` is the projection of the chord on the step's start
+        tangent, so this depends on the steps (e.g. on ``order``) and is shorter
+        than the true length of the curve; the true length is
+        :meth:`arc_length`.
+        """
         return self.segments[-1].s1 if self.segments else 0.0
+
+    def arc_length(self, s=None) -> float:
+        """True (Euclidean) length of the branch in ``(u, lam)`` up to ``s``.
+
+        Parameters
+        ----------
+        s : float, optional
+            Pseudo-arc-length up to which to measure (default: the whole branch,
+            ``s = length``).
+
+        Returns
+        -------
+        float
+            ``int ||dU/da||_2 da`` over the segments, by Gauss-Legendre
+            quadrature on each segment polynomial (independent of the steps:
+            the same curve gives the same length at any ``order`` or ``eps``).
+            Connector segments and corrected junctions are included as they
+            are (the junction jumps, below the residual bound's effect, are not
+            counted).
+        """
+        if s is None:
+            return float(sum(seg.arc_length() for seg in self.segments))
+        s = float(s)
+        if not (math.isfinite(s) and -1e-12 <= s <= self.length * (1 + 1e-12) + 1e-12):
+            raise InputError(f"`s` must lie in [0, {self.length:.6g}], got {s}")
+        total = 0.0
+        for seg in self.segments:
+            if s >= seg.s1:
+                total += seg.arc_length()
+            else:
+                total += seg.arc_length(max(s - seg.s0, 0.0))
+                break
+        return float(total)
 
     @property
     def start(self) -> np.ndarray:
@@ -260,7 +327,7 @@ class Branch:
         return np.clip(i, 0, len(self.segments) - 1)
 
     def __call__(self, s):
-        """``U(s)`` for arc-length ``s`` (scalar -> (n+1,), array (p,) -> (p, n+1))."""
+        """``U(s)`` for pseudo-arc-length ``s`` (scalar -> (n+1,), array (p,) -> (p, n+1))."""
         if not self.segments:
             raise InputError("the branch has no segments")
         s = np.asarray(s, dtype=float)
@@ -276,13 +343,13 @@ class Branch:
         return out[0] if s.ndim == 0 else out
 
     def tangent(self, s) -> np.ndarray:
-        """Unit tangent at arc-length ``s`` (scalar)."""
+        """Unit tangent at pseudo-arc-length ``s`` (scalar)."""
         i = int(self._locate_s(np.atleast_1d(float(s)))[0])
         seg = self.segments[i]
         return seg.unit_tangent(float(s) - seg.s0)
 
     def sample(self, n: int = 200):
-        """``n`` points equally spaced in arc-length: ``(s (n,), U (n, n+1))``."""
+        """``n`` points equally spaced in pseudo-arc-length: ``(s (n,), U (n, n+1))``."""
         s = np.linspace(0.0, self.length, int(n))
         return s, self(s)
 
@@ -296,12 +363,12 @@ class Branch:
             Polish each state with Newton's method at fixed ``lam`` (to the
             residual tolerance 1e-13) instead of returning the polynomial value.
         return_s : bool
-            Also return the arc-lengths.
+            Also return the pseudo-arc-lengths.
 
         Returns
         -------
         u : (k, n) ndarray
-            The ``k`` states, in order of arc-length (``k`` may be 0).
+            The ``k`` states, in order of pseudo-arc-length (``k`` may be 0).
         s : (k,) ndarray, if ``return_s``
         """
         lam = float(lam)
@@ -336,7 +403,7 @@ class Branch:
         return ws.series(U, t)
 
     def _refine(self, s, scalar, maxit=8):
-        """Refine a root of ``scalar(coeffs) -> polynomial`` near arc-length ``s``.
+        """Refine a root of ``scalar(coeffs) -> polynomial`` near pseudo-arc-length ``s``.
 
         The point is corrected onto ``R = 0``, the series is re-expanded there,
         the root nearest to ``a = 0`` of the new polynomial is taken by Newton's
@@ -379,7 +446,7 @@ class Branch:
         return U, t, s + shift, ok, res
 
     def _roots(self, scalar):
-        """Approximate arc-lengths where ``scalar(coeffs)`` vanishes."""
+        """Approximate pseudo-arc-lengths where ``scalar(coeffs)`` vanishes."""
         found = []
         for seg in self.segments:
             for a in _poly_roots_in(scalar(seg.coeffs), seg.a_max):
@@ -477,7 +544,7 @@ class Branch:
     def to_frame(self, per_segment: int = 10):
         """Samples of the branch as a :class:`pandas.DataFrame`.
 
-        ``per_segment`` points per segment (equally spaced in its arc-length),
+        ``per_segment`` points per segment (equally spaced in its pseudo-arc-length),
         plus the final end point; columns ``segment, s`` and the names of
         ``(u, lam)``.
         """
@@ -515,6 +582,7 @@ class Branch:
             "termination": self.termination.name,
             "message": self.message,
             "length": self.length,
+            "arc_length": self.arc_length() if self.segments else 0.0,
             "counters": self.counters.as_dict(),
             "samples": {"s": s.tolist(), **{nm: U[:, j].tolist() for j, nm in enumerate(names)}},
             "steps": [{"s0": seg.s0, "a_max": seg.a_max, "U0": seg.start.tolist(),
