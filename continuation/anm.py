@@ -351,6 +351,7 @@ class ANMContinuer:
         self._rows = None                # relative to its row norms at the branch start
         self._longest = 0.0
         self._skip_sign_once = False
+        self._sizes = [float(np.max(np.abs(U)))]  # max |U| at the step starts
 
     def __iter__(self):
         return self
@@ -434,9 +435,7 @@ class ANMContinuer:
         c.factorisations += 1
         if coeffs is None:
             if ws.status == -2:
-                self._stop(Termination.SINGULAR,
-                           f"{Termination.SINGULAR.value} at {self.problem.lam_name} = {st.U[-1]:.10g}"
-                           f" (rcond {ws.rcond:.2e})")
+                self._singular_stop(ws.rcond)
             else:
                 err = self.problem.tape.domain_error(ws.status)
                 self._stop(Termination.DOMAIN, f"{Termination.DOMAIN.value}: {err}")
@@ -578,6 +577,7 @@ class ANMContinuer:
         self.segments.append(seg)
         st.U = Ue
         st.tangent = te
+        self._sizes.append(float(np.max(np.abs(Ue))))
         st.s += a
         st.step += 1
         c.steps += 1
@@ -600,6 +600,42 @@ class ANMContinuer:
         elif st.step >= opts.max_steps:
             self._stop(Termination.MAX_STEPS)
         return seg
+
+    def _singular_stop(self, rcond):
+        """Stop on a bordered matrix the series could not factor: a singular point
+        (``SINGULAR``), or, when the matrix equilibrated by rows and columns is
+        far from singular, a badly scaled one (``BADLY_SCALED``), with the growth
+        of the state over the last steps (a branch running off to infinity)."""
+        st = self.state
+        lam = f"{self.problem.lam_name} = {st.U[-1]:.10g}"
+        scaled_rcond = math.nan
+        try:
+            _, J = self.problem.jacobian_U(st.U)
+            B = np.vstack([J, st.tangent])
+            if np.all(np.isfinite(B)):
+                cols = np.linalg.norm(B, axis=0)
+                S = B.copy()
+                for _ in range(20):  # Ruiz equilibration by row and column max-norms
+                    r = np.sqrt(np.max(np.abs(S), axis=1))
+                    c = np.sqrt(np.max(np.abs(S), axis=0))
+                    S /= np.where(r > 0, r, 1.0)[:, None] * np.where(c > 0, c, 1.0)[None, :]
+                sv = np.linalg.svd(S, compute_uv=False)
+                scaled_rcond = float(sv[-1] / sv[0]) if sv[0] > 0 else 0.0
+        except (TaylorDomainError, np.linalg.LinAlgError):
+            pass
+        if not scaled_rcond > 1e-10:
+            self._stop(Termination.SINGULAR, f"{Termination.SINGULAR.value} at {lam} (rcond {rcond:.2e})")
+            return
+        size = self._sizes
+        k = min(len(size) - 1, 10)
+        grown = (f", max |U| = {size[-1]:.4g}, {size[-1] / size[-1 - k]:.3g} times its value "
+                 f"{k} steps before" if k > 0 and size[-1 - k] > 0 else "")
+        runs_off = k > 0 and size[-1] >= max(size) and size[-1] > 2.0 * size[-1 - k]
+        self._stop(Termination.BADLY_SCALED,
+                   f"{Termination.BADLY_SCALED.value} at {lam}: rcond {rcond:.2e}, but "
+                   f"{scaled_rcond:.2e} after equilibration by rows and columns (column norms "
+                   f"from {float(np.min(cols)):.3g} to {float(np.max(cols)):.3g}){grown}"
+                   + ("; the branch runs off towards infinity" if runs_off else ""))
 
     def _residual_bounded(self, coeffs, a):
         """The longest step ``<= a`` whose polynomial satisfies the residual bound.

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, field
 from enum import Enum
@@ -13,6 +14,8 @@ from . import _kernels as K
 from .tape import Tape, trace
 from ..errors import InputError
 
+log = logging.getLogger("flexkin.continuation")
+
 
 class Termination(str, Enum):
     """Why a branch stopped. The values are the messages."""
@@ -22,6 +25,8 @@ class Termination(str, Enum):
     MAX_STEPS = "reached the maximum number of steps"
     CLOSED = "returned to its start point (closed branch)"
     SINGULAR = "the bordered Jacobian is singular (a singular point is reached)"
+    BADLY_SCALED = ("the bordered Jacobian is too badly scaled to factor (not a singular "
+                    "point)")
     STEP_TOO_SMALL = "the step length fell below its minimum (a singular point is near)"
     CORRECTION_FAILED = "the Newton correction of a step end failed"
     DOMAIN = "the residual is not analytic at the current point"
@@ -247,6 +252,10 @@ class Branch:
         self.direction = direction
         self.message = message or termination.value
         self._event_specs = list(events)
+        #: Candidates (roots of the segment polynomials) whose refinement did not
+        #: converge: not special points, never listed by ``folds``, ``events`` or
+        #: ``special_points``; kept here, kind ``"fold candidate"`` etc., for diagnosis.
+        self.rejected: list[SpecialPoint] = []
         self.bifurcations: list[SpecialPoint] = list(bifurcations)
         self._s0 = np.array([seg.s0 for seg in self.segments])
 
@@ -469,6 +478,8 @@ class Branch:
             return c[1:] * np.arange(1, c.size)
 
         pts = []
+        self.rejected = [q for q in self.rejected if q.label != self.names[component]
+                         or q.kind != kind + " candidate"]
         closed = self.termination is Termination.CLOSED
         tiny = 1e-9 * max(1.0, self.length)
         for s in self._roots(dcomp):
@@ -479,11 +490,24 @@ class Branch:
             U, t, s_ref, ok, res = self._refine(s, dcomp)
             if ok is None:
                 continue
-            d2 = self._second_derivative(U, t, component)
             label = self.names[component]
+            if not ok:
+                self._reject(kind, s, s_ref, U, t, label, res)
+                continue
+            d2 = self._second_derivative(U, t, component)
             pts.append(SpecialPoint(kind, s_ref, U, t, label,
                                     {"residual": res, "converged": ok, "d2": d2}))
         return pts
+
+    def _reject(self, kind, s, s_ref, U, t, label, res):
+        """Keep a candidate whose refinement did not converge in :attr:`rejected`."""
+        log.warning("%s candidate at %s ~ %.6g on %s dropped: its refinement did not converge "
+                    "(residual %.3e)", kind, self.names[-1], float(U[-1]), self.name, res)
+        self.rejected.append(SpecialPoint(
+            kind + " candidate", s, U, t, label,
+            {"residual": res, "converged": False, "s_polynomial": float(s),
+             "reason": "the refinement by re-expansion did not converge (a root of the "
+                       "segment polynomial that is not a root on the branch)"}))
 
     def _second_derivative(self, U, t, component):
         coeffs = self._series_at(U, t)
@@ -517,6 +541,9 @@ class Branch:
         for s in self._roots(gs):
             U, t, s_ref, ok, res = self._refine(s, gs)
             if ok is None:
+                continue
+            if not ok:
+                self._reject("event", s, s_ref, U, t, label, res)
                 continue
             pts.append(SpecialPoint("event", s_ref, U, t, label,
                                     {"residual": res, "converged": ok,
