@@ -145,9 +145,13 @@ def measure_anm_branch(br):
     extra = [f for f in folds if f not in odd and abs(f.lam - ref.L) > 1e-6]
     notes += [f"fold at z = {f.lam:.3g}" for f in extra]
     segs = br.segments
+    inside = 0.0  # residual max-norm at 10 points strictly inside every segment
+    for seg in segs:
+        for a in np.linspace(0.0, seg.a_max, 12)[1:-1]:
+            inside = max(inside, float(np.max(np.abs(br.problem.residual_U(seg(a))))))
     gap = max((float(np.max(np.abs(a(a.a_max) - b.coeffs[0]))) for a, b in zip(segs, segs[1:])),
               default=0.0)
-    return {"gap": gap, "fold_notes": notes, "err_z": float(ez.max()), "dist": float(d.max()), "z_at_max": float(V[d.argmax(), -1]),
+    return {"inside": inside, "gap": gap, "fold_notes": notes, "err_z": float(ez.max()), "dist": float(d.max()), "z_at_max": float(V[d.argmax(), -1]),
             "folds": len(folds), "fold_err": fold_err, "end_z": float(br.end[-1])}
 
 
@@ -182,7 +186,7 @@ def run_anm(problem, u0, K, eps, repeats, max_steps, **extra):
     t, br, nrep = best_time(go, repeats)
     cpu = LAST_CPU
     c = br.counters
-    row = {"K": K, "eps": eps, "extra": extra, "steps": c.steps, "res": c.residual_evaluations,
+    row = {"K": K, "eps": eps, "extra": extra, "rtol": br.options.residual_tol, "steps": c.steps, "res": c.residual_evaluations,
            "jac": c.jacobian_evaluations, "lu": c.factorisations, "newton": c.newton_iterations,
            "time": t, "cpu": cpu, "per_step": t / max(c.steps, 1), "repeats": nrep,
            "termination": br.termination.name}
@@ -193,13 +197,13 @@ def run_anm(problem, u0, K, eps, repeats, max_steps, **extra):
 
 
 def anm_step_time(problem, u0, repeats):
-    """Median wall time of one ``ANMContinuer.step()`` at K = 20, eps = 1e-6 (best of
+    """Median wall time of one ``ANMContinuer.step()`` at the defaults (best of
     ``repeats`` runs of the branch), and of the series kernel alone at the start."""
     best_med = math.inf
     best_ts = None
     for _ in range(repeats):
         cont = ANMContinuer(problem, u0, ref.Z0, 1,
-                            ANMOptions(order=20, eps=1e-6, lam_range=ref.LAM_RANGE))
+                            ANMOptions(lam_range=ref.LAM_RANGE))  # the defaults
         ts = []
         while True:
             t0 = time.perf_counter()
@@ -257,6 +261,9 @@ def fo_match(problem, u0, target, bisections, repeats, n_opts=(3, 5)):
         same = False
         while h > 1e-5:
             r = run_fo(problem, u0, h, n_opt=n_opt)
+            if r["termination"] != "lam_range":  # did not reach the end of the branch:
+                trials.append((n_opt, h, r["steps"], math.inf))  # smaller h cannot help
+                break
             trials.append((n_opt, h, r["steps"], r["dist"]))
             if any(t[0] != n_opt and t[1] == h and t[2] == r["steps"] and t[3] == r["dist"]
                    for t in trials[:-1]):
@@ -273,8 +280,9 @@ def fo_match(problem, u0, target, bisections, repeats, n_opts=(3, 5)):
             for _ in range(bisections):
                 hm = math.sqrt(h_ok * h_bad)
                 r = run_fo(problem, u0, hm, n_opt=n_opt)
-                trials.append((n_opt, hm, r["steps"], r["dist"]))
-                if r["dist"] <= target:
+                ok_end = r["termination"] == "lam_range"
+                trials.append((n_opt, hm, r["steps"], r["dist"] if ok_end else math.inf))
+                if ok_end and r["dist"] <= target:
                     h_ok = hm
                 else:
                     h_bad = hm
@@ -409,10 +417,10 @@ def markdown(info, anm_rows, step_t, fo_default, matched, bice_rows, sampling, a
     L.append("")
     L.append("### ANM (`continue_branch`, tol = 1e-10)")
     L.append("")
-    L.append("| K | eps | steps | res. evals | Jac. evals | LU | time/step [ms] | total [ms] "
-             "| CPU [ms] "
-             "| dist | err_z [rad] | junction gap | folds | min \\|z_fold − L\\| | termination |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    L.append("| K | eps | residual_tol | steps | res. evals | Jac. evals | LU | time/step [ms] "
+             "| total [ms] | CPU [ms] | max \\|R\\| inside | dist | err_z [rad] | junction gap "
+             "| folds | min \\|z_fold − L\\| | termination |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in anm_rows:
         term = r["termination"]
         if term != "LAM_RANGE":
@@ -421,23 +429,28 @@ def markdown(info, anm_rows, step_t, fo_default, matched, bice_rows, sampling, a
             term += "; left the screw-motion branch"
         if r["fold_notes"]:
             term += "; " + "; ".join(r["fold_notes"])
-        L.append(f"| {r['K']} | {r['eps']:.0e} | {r['steps']} | {r['res']} | {r['jac']} | {r['lu']} "
+        rt = "off (None)" if r["rtol"] is None else f"{r['rtol']:.0e}"
+        L.append(f"| {r['K']} | {r['eps']:.0e} | {rt} | {r['steps']} | {r['res']} | {r['jac']} "
+                 f"| {r['lu']} "
                  f"| {r['per_step'] * 1e3:.3f} | {r['time'] * 1e3:.2f} | {r['cpu'] * 1e3:.2f} "
-                 f"| {fmt(r['dist'])} "
+                 f"| {fmt(r['inside'])} | {fmt(r['dist'])} "
                  f"| {fmt(r['err_z'])} | {fmt(r['gap'])} | {r['folds']} | {fmt(r['fold_err'])} "
                  f"| {term} |")
     L.append("")
     L.append("ANM counters as kept by the engine: per step one Taylor series of order K (counted "
              "as 1 residual + 1 Jacobian evaluation + 1 LU of the bordered matrix), one residual "
-             "at the step end, and the Newton corrections when that residual exceeds tol. "
+             "at the step end, the residuals of the residual bound (5 points per trial step "
+             "length) and the Newton corrections when the end residual exceeds tol. "
+             "`max |R| inside` = residual max-norm at 10 points strictly inside every segment. "
              "`junction gap` = max |U_i(a_max) - U_{i+1}(0)|: the jump of the piecewise "
              "polynomial where a step end was corrected. "
              "`total` is the `continue_branch` call; fold location (root finding on the "
              "segments, refined by re-expansion) comes on top, "
              f"{next((r['fold_time'] for r in anm_rows if r['K'] == 20 and r['eps'] == 1e-6), math.nan) * 1e3:.1f} ms "
-             "for K = 20, eps = 1e-6 (incl. sampling).")
+             "at the defaults (incl. sampling and the inside residuals).")
     L.append("")
-    L.append(f"**One ANM step at K = 20, eps = 1e-6** (`ANMContinuer.step()`, best of the runs "
+    L.append(f"**One ANM step at the defaults (K = 20, eps = 1e-6, residual_tol = 1e-10)** "
+             f"(`ANMContinuer.step()`, best of the runs "
              f"by median, {step_t['n']} steps): median {step_t['median'] * 1e3:.3f} ms, mean "
              f"{step_t['mean'] * 1e3:.3f} ms, max {step_t['max'] * 1e3:.3f} ms (step "
              f"{step_t['argmax'] + 1}); all steps [ms]: "
@@ -468,13 +481,14 @@ def markdown(info, anm_rows, step_t, fo_default, matched, bice_rows, sampling, a
     for m in matched:
         a = m["anm"]
         if m["fo"] is None:
-            L.append(f"| matched to ANM K = 20, eps = {a['eps']:.0e}: not reached | | | | | | | "
-                     f"| | | | | | |")
+            L.append(f"| matched to ANM {m['label']} (target dist {m['target']:.2e}): not "
+                     "reached (every run either misses the target or needs more than the "
+                     "100000 steps allowed) | | | | | | | | | | | | | |")
             continue
-        L.append(fo_line(f"matched to ANM K = 20, eps = {a['eps']:.0e} (target dist "
-                         f"{a['dist']:.2e})", m["fo"]))
+        L.append(fo_line(f"matched to ANM {m['label']} (target dist "
+                         f"{m['target']:.2e})", m["fo"]))
     L.append("")
-    L.append("| target (ANM K = 20) | ANM steps | FO steps | steps ANM/FO | ANM time [ms] "
+    L.append("| target (ANM) | ANM steps | FO steps | steps ANM/FO | ANM time [ms] "
              "| FO time [ms] | time ANM/FO | CPU ANM/FO | evals (res+Jac) ANM/FO | ANM dist "
              "| FO dist | ANM dist @20000 | FO dist @20000 |")
     L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
@@ -482,7 +496,7 @@ def markdown(info, anm_rows, step_t, fo_default, matched, bice_rows, sampling, a
         a, f = m["anm"], m["fo"]
         if f is None:
             continue
-        L.append(f"| eps = {a['eps']:.0e} | {a['steps']} | {f['steps']} | {a['steps'] / f['steps']:.4f} "
+        L.append(f"| {m['label']} | {a['steps']} | {f['steps']} | {a['steps'] / f['steps']:.4f} "
                  f"(1/{f['steps'] / a['steps']:.0f}) | {a['time'] * 1e3:.2f} | {f['time'] * 1e3:.1f} "
                  f"| {a['time'] / f['time']:.4f} (1/{f['time'] / a['time']:.0f}) "
                  f"| {a['cpu'] / f['cpu']:.4f} "
@@ -490,7 +504,7 @@ def markdown(info, anm_rows, step_t, fo_default, matched, bice_rows, sampling, a
                  f"| {f['dist']:.2e} | {m['anm_dense']:.2e} | {m['fo_dense']:.2e} |")
         o = m.get("anm_off")
         if o is not None:
-            L.append(f"| eps = {a['eps']:.0e}, ANM with `bifurcations='off'` | {o['steps']} "
+            L.append(f"| {m['label']}, ANM with `bifurcations='off'` | {o['steps']} "
                      f"| {f['steps']} | {o['steps'] / f['steps']:.4f} (1/{f['steps'] / o['steps']:.0f}) "
                      f"| {o['time'] * 1e3:.2f} | {f['time'] * 1e3:.1f} "
                      f"| {o['time'] / f['time']:.4f} (1/{f['time'] / o['time']:.0f}) "
@@ -505,7 +519,7 @@ def markdown(info, anm_rows, step_t, fo_default, matched, bice_rows, sampling, a
              "ANM times (same targets: the FO run is the same).")
     L.append("")
     L.append("Search trials (n_opt, h_max, steps, dist): " + "; ".join(
-        f"eps {m['anm']['eps']:.0e}: " + ", ".join(f"({no}, {h:.4g}, {s}, {d:.1e})"
+        f"{m['label']}: " + ", ".join(f"({no}, {h:.4g}, {s}, {d:.1e})"
                                                    for no, h, s, d in m["trials"])
         for m in matched))
     L.append("")
@@ -575,7 +589,7 @@ def main(argv=None):
     assert ref.check_curve() < 1e-12, "closed-form curve disagrees with models.screw_motion_branches"
 
     Ks = (10, 20) if args.quick else (5, 10, 15, 20, 30)
-    epss = (1e-6, 1e-10) if args.quick else (1e-4, 1e-6, 1e-10)
+    epss = (1e-6,) if args.quick else (1e-4, 1e-6, 1e-10)
     reps = 2 if args.quick else 7
     bis = 2 if args.quick else 4
     max_steps = 20000
@@ -585,12 +599,16 @@ def main(argv=None):
     first_order_continuation(problem, u0, ref.Z0, h_max=0.5, lam_range=ref.LAM_RANGE)
 
     anm_rows, anm_br = [], {}
-    for K in Ks:
-        for eps in epss:
-            row, br = run_anm(problem, u0, K, eps, reps, max_steps)
+    cases = [(K, eps, {}) for K in Ks for eps in epss]  # the default residual bound
+    # without the residual bound (the steps of eps alone: the previous defaults)
+    cases += [(20, eps, {"residual_tol": None}) for eps in ((1e-6,) if args.quick else (1e-6, 1e-10))]
+    for K, eps, extra in cases:
+        if True:
+            row, br = run_anm(problem, u0, K, eps, reps, max_steps, **extra)
             anm_rows.append(row)
-            anm_br[(K, eps)] = br
-            print(f"ANM K={K:2d} eps={eps:.0e}: {row['steps']:5d} steps {row['time'] * 1e3:9.2f} ms "
+            anm_br[(K, eps, row["rtol"])] = br
+            print(f"ANM K={K:2d} eps={eps:.0e} residual_tol={row['rtol']}: {row['steps']:5d} steps "
+                  f"{row['time'] * 1e3:9.2f} ms "
                   f"({row['per_step'] * 1e3:.3f} ms/step) dist {row['dist']:.2e} err_z "
                   f"{row['err_z']:.2e} folds {row['folds']} |zf-L| {fmt(row['fold_err'])} "
                   f"{row['termination']}", flush=True)
@@ -604,30 +622,41 @@ def main(argv=None):
     fo_default = run_fo(problem, u0, 1.0, repeats=3)
     print(f"FO h_max=1: {fo_default['steps']} steps {fo_default['time'] * 1e3:.1f} ms dist "
           f"{fo_default['dist']:.2e}", flush=True)
+    # (label, ANM row, FO target dist: None = the ANM row's own max dist)
+    targets = [("defaults: K = 20, eps = 1e-6, residual_tol = 1e-10", (20, 1e-6, 1e-10), None),
+               ("defaults, FO target dist 2e-10 (coarser than the ANM's)", (20, 1e-6, 1e-10),
+                2e-10),
+               ("K = 20, eps = 1e-6, residual_tol = None (the previous defaults)",
+                (20, 1e-6, None), None)]
     anm_off = {}
-    for eps in (1e-6, 1e-10):
+    for label, (K, eps, rtol), _ in targets:
+        if (K, eps, rtol) in anm_off:
+            continue
         try:  # like for like with the point methods: no bifurcation detection
-            anm_off[eps] = run_anm(problem, u0, 20, eps, reps, max_steps, bifurcations="off")[0]
-            r = anm_off[eps]
-            print(f"ANM K=20 eps={eps:.0e} bifurcations='off': {r['steps']} steps "
+            anm_off[(K, eps, rtol)] = run_anm(problem, u0, K, eps, reps, max_steps,
+                                              bifurcations="off", residual_tol=rtol)[0]
+            r = anm_off[(K, eps, rtol)]
+            print(f"ANM {label}, bifurcations='off': {r['steps']} steps "
                   f"{r['time'] * 1e3:.2f} ms dist {r['dist']:.2e}", flush=True)
         except (TypeError, ValueError) as e:
             print(f"ANM with bifurcations='off' not available: {e}")
     matched = []
-    for eps in (1e-6, 1e-10):
-        a = next(r for r in anm_rows if r["K"] == 20 and r["eps"] == eps)
-        fo, trials = fo_match(problem, u0, a["dist"], bis, 2 if args.quick else 3,
+    for label, key, target in targets:
+        a = next(r for r in anm_rows if (r["K"], r["eps"], r["rtol"]) == key)
+        fo, trials = fo_match(problem, u0, a["dist"] if target is None else target, bis, 2 if args.quick else 3,
                               n_opts=(3,) if args.quick else (3, 5))
-        entry = {"anm": a, "fo": fo, "trials": trials, "anm_off": anm_off.get(eps)}
-        sa, Va = anm_br[(20, eps)].sample(20000)
-        fa = anm_br[(20, eps)].folds
+        entry = {"label": label, "anm": a, "fo": fo, "trials": trials,
+                 "target": a["dist"] if target is None else target,
+                 "anm_off": anm_off.get(key)}
+        sa, Va = anm_br[key].sample(20000)
+        fa = anm_br[key].folds
         entry["anm_dense"] = float(ref.dist(Va, sa < (fa[0].s if fa else math.inf)).max())
         if fo is not None:
             r = fo["_res"]
             entry["fo_dense"] = measure_points(r.points, r.tangents, r.s_end, 20000)["dist"]
         matched.append(entry)
         if fo is not None:
-            print(f"FO matched to ANM(20,{eps:.0e}) dist {a['dist']:.2e}: h_max {fo['h_max']:.4g} "
+            print(f"FO matched to ANM {label} dist {a['dist']:.2e}: h_max {fo['h_max']:.4g} "
                   f"{fo['steps']} steps {fo['time'] * 1e3:.1f} ms dist {fo['dist']:.2e}; "
                   f"steps ANM/FO {a['steps'] / fo['steps']:.4f}, time ANM/FO "
                   f"{a['time'] / fo['time']:.4f}", flush=True)
@@ -644,10 +673,9 @@ def main(argv=None):
         bice_rows = f"bice is not installed ({e}); `pip install bice` (the `bench` extra)."
         print(bice_rows)
 
-    fo_h = [(f"FO matched eps = {m['anm']['eps']:.0e} (h_max {m['fo']['h_max']:.3g})",
+    fo_h = [(f"FO matched to {m['label']} (h_max {m['fo']['h_max']:.3g})",
              m["fo"]["_res"]) for m in matched if m["fo"] is not None]
-    sampling = sampling_study(problem, u0, [("ANM K = 20, eps = 1e-06", anm_br[(20, 1e-6)]),
-                                            ("ANM K = 20, eps = 1e-10", anm_br[(20, 1e-10)])],
+    sampling = sampling_study(problem, u0, [(f"ANM {label}", anm_br[key]) for label, key, t in targets if t is None],
                               fo_h)
     wall = time.perf_counter() - t_start
     info["load_end"] = " ".join(f"{x:.2f}" for x in os.getloadavg())
