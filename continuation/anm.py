@@ -43,7 +43,7 @@ log = logging.getLogger("flexkin.continuation")
 #: Fractions of a step at which the residual bound ``residual_tol`` is checked
 #: (the truncation error grows like ``a^(K+1)``, so the end dominates; the
 #: interior points catch residuals that are not monotone along the step).
-RESIDUAL_SAMPLES = np.array([0.25, 0.5, 0.75, 0.9, 1.0])
+RESIDUAL_SAMPLES = np.array([0.25, 0.5, 0.75, 0.9, 1.0])  # (the end last)
 
 
 #: Largest truncation order accepted. Measured on the 3-US vertical diagram at the
@@ -656,13 +656,16 @@ class ANMContinuer:
         probe = self._probe
         worst = math.nan
         while a >= opts.min_step:
-            pts = seg(fr * a)
+            # the end first (where the truncation error is largest), then the interior
             try:
-                r = np.array([probe.residual(U) for U in pts])
+                r = np.array([probe.residual(seg(a))])
+                self.counters.residual_evaluations += 1
+                if np.all(r <= rtol):
+                    r = np.array([probe.residual(U) for U in seg(fr[:-1] * a)])
+                    self.counters.residual_evaluations += fr.size - 1
             except TaylorDomainError:
                 a *= 0.5
                 continue
-            self.counters.residual_evaluations += fr.size
             if not np.all(np.isfinite(r)):
                 a *= 0.5
                 continue
