@@ -439,8 +439,9 @@ def markdown(info, anm_rows, step_t, fo_default, matched, bice_rows, sampling, a
     L.append("")
     L.append("ANM counters as kept by the engine: per step one Taylor series of order K (counted "
              "as 1 residual + 1 Jacobian evaluation + 1 LU of the bordered matrix), one residual "
-             "at the step end, the residuals of the residual bound (5 points per trial step "
-             "length) and the Newton corrections when the end residual exceeds tol. "
+             "at the step end, the residuals of the residual bound (the end of each trial "
+             "step length, then 4 points inside the accepted one) and the Newton corrections "
+             "when the end residual exceeds tol. "
              "`max |R| inside` = residual max-norm at 10 points strictly inside every segment. "
              "`junction gap` = max |U_i(a_max) - U_{i+1}(0)|: the jump of the piecewise "
              "polynomial where a step end was corrected. "
