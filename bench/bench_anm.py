@@ -151,7 +151,8 @@ def measure_anm_branch(br):
             inside = max(inside, float(np.max(np.abs(br.problem.residual_U(seg(a))))))
     gap = max((float(np.max(np.abs(a(a.a_max) - b.coeffs[0]))) for a, b in zip(segs, segs[1:])),
               default=0.0)
-    return {"inside": inside, "gap": gap, "fold_notes": notes, "err_z": float(ez.max()), "dist": float(d.max()), "z_at_max": float(V[d.argmax(), -1]),
+    return {"inside": inside, "gap": gap, "fold_notes": notes, "err_z": float(ez.max()),
+            "dist": float(d.max()), "z_at_max": float(V[d.argmax(), -1]),
             "folds": len(folds), "fold_err": fold_err, "end_z": float(br.end[-1])}
 
 
@@ -186,7 +187,8 @@ def run_anm(problem, u0, K, eps, repeats, max_steps, **extra):
     t, br, nrep = best_time(go, repeats)
     cpu = LAST_CPU
     c = br.counters
-    row = {"K": K, "eps": eps, "extra": extra, "rtol": br.options.residual_tol, "steps": c.steps, "res": c.residual_evaluations,
+    row = {"K": K, "eps": eps, "extra": extra, "rtol": br.options.residual_tol, "steps": c.steps,
+           "res": c.residual_evaluations,
            "jac": c.jacobian_evaluations, "lu": c.factorisations, "newton": c.newton_iterations,
            "time": t, "cpu": cpu, "per_step": t / max(c.steps, 1), "repeats": nrep,
            "termination": br.termination.name}
@@ -604,15 +606,14 @@ def main(argv=None):
     # without the residual bound (the steps of eps alone: the previous defaults)
     cases += [(20, eps, {"residual_tol": None}) for eps in ((1e-6,) if args.quick else (1e-6, 1e-10))]
     for K, eps, extra in cases:
-        if True:
-            row, br = run_anm(problem, u0, K, eps, reps, max_steps, **extra)
-            anm_rows.append(row)
-            anm_br[(K, eps, row["rtol"])] = br
-            print(f"ANM K={K:2d} eps={eps:.0e} residual_tol={row['rtol']}: {row['steps']:5d} steps "
-                  f"{row['time'] * 1e3:9.2f} ms "
-                  f"({row['per_step'] * 1e3:.3f} ms/step) dist {row['dist']:.2e} err_z "
-                  f"{row['err_z']:.2e} folds {row['folds']} |zf-L| {fmt(row['fold_err'])} "
-                  f"{row['termination']}", flush=True)
+        row, br = run_anm(problem, u0, K, eps, reps, max_steps, **extra)
+        anm_rows.append(row)
+        anm_br[(K, eps, row["rtol"])] = br
+        print(f"ANM K={K:2d} eps={eps:.0e} residual_tol={row['rtol']}: {row['steps']:5d} steps "
+              f"{row['time'] * 1e3:9.2f} ms "
+              f"({row['per_step'] * 1e3:.3f} ms/step) dist {row['dist']:.2e} err_z "
+              f"{row['err_z']:.2e} folds {row['folds']} |zf-L| {fmt(row['fold_err'])} "
+              f"{row['termination']}", flush=True)
 
     step_t = anm_step_time(problem, u0, 3 if args.quick else 7)
     print(f"ANM K=20 one step: median {step_t['median'] * 1e3:.3f} ms, mean "
@@ -644,7 +645,8 @@ def main(argv=None):
     matched = []
     for label, key, target in targets:
         a = next(r for r in anm_rows if (r["K"], r["eps"], r["rtol"]) == key)
-        fo, trials = fo_match(problem, u0, a["dist"] if target is None else target, bis, 2 if args.quick else 3,
+        fo, trials = fo_match(problem, u0, a["dist"] if target is None else target, bis,
+                              2 if args.quick else 3,
                               n_opts=(3,) if args.quick else (3, 5))
         entry = {"label": label, "anm": a, "fo": fo, "trials": trials,
                  "target": a["dist"] if target is None else target,
@@ -676,8 +678,8 @@ def main(argv=None):
 
     fo_h = [(f"FO matched to {m['label']} (h_max {m['fo']['h_max']:.3g})",
              m["fo"]["_res"]) for m in matched if m["fo"] is not None]
-    sampling = sampling_study(problem, u0, [(f"ANM {label}", anm_br[key]) for label, key, t in targets if t is None],
-                              fo_h)
+    sampling = sampling_study(problem, u0, [(f"ANM {label}", anm_br[key])
+                                            for label, key, t in targets if t is None], fo_h)
     wall = time.perf_counter() - t_start
     info["load_end"] = " ".join(f"{x:.2f}" for x in os.getloadavg())
     md = markdown(info, anm_rows, step_t, fo_default, matched, bice_rows, sampling, args,

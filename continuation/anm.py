@@ -97,7 +97,13 @@ class ANMOptions:
         any correction), is at most ``residual_tol``; a step that exceeds it is
         shortened before it is taken. ``None`` switches the bound off (steps
         from ``eps`` alone, the polynomial then being only as accurate as the
-        series truncation at ``a*``). Default 1e-10.
+        series truncation at ``a*``). Default 1e-10. Exceptions: the step across
+        a bifurcation point found from the series with ``bifurcations="record"``
+        (its cleaned series is only checked to 1e-6 at its end) and the short
+        connector or re-expansion segments that end a branch on a located
+        bifurcation point. The bound is on the residual: near a singular point,
+        where the Jacobian is nearly singular, the distance to the true branch
+        can be much larger than the residual.
     max_steps : int
         Maximum number of steps.
     lam_range : (float, float) or None

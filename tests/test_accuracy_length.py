@@ -4,10 +4,10 @@
 import numpy as np
 import pytest
 
-from accuracy_helpers import _leg_curve
 from flexkin.continuation import Problem, continue_branch
 from flexkin.errors import InputError
 from flexkin.models import ThreeUS, screw_motion_branches, screw_motion_state, vertical
+from test_accuracy import _leg_curve
 
 R, ALPHA = 10.0, np.pi / 2
 MECH = ThreeUS(R, ALPHA)
