@@ -10,8 +10,11 @@ is the power series ``U(a) = sum_k a^k U_k`` in the pseudo-arc-length
 with one LU factorisation of the bordered matrix per step (the bordering row is
 the previous tangent; the component along ``U1`` is removed after each solve)
 and ``R_k`` from the Taylor-mode tape of the residual. The step length comes
-from the series itself, ``a* = (eps ||U_1|| / ||U_K||)^(1/(K-1))``, and the step
-end is corrected by Newton's method when its residual exceeds ``tol``.
+from the series itself, ``a* = (eps ||U_1|| / ||U_K||)^(1/(K-1))``, shortened
+until the residual max-norm of the polynomial, sampled inside the step and at
+its end, is at most ``residual_tol`` (the accuracy guarantee of every segment,
+default 1e-10); the step end is corrected by Newton's method when its residual
+exceeds ``tol``.
 
 :class:`ANMContinuer` is an iterator over steps with explicit state;
 :func:`continue_branch` drives it and returns a :class:`~continuation.branch.Branch`.
@@ -37,6 +40,26 @@ from ..errors import InputError, InputTypeError
 log = logging.getLogger("flexkin.continuation")
 
 
+#: Fractions of a step at which the residual bound ``residual_tol`` is checked
+#: (the truncation error grows like ``a^(K+1)``, so the end dominates; the
+#: interior points catch residuals that are not monotone along the step).
+RESIDUAL_SAMPLES = np.array([0.25, 0.5, 0.75, 0.9, 1.0])  # (the end last)
+
+
+#: Largest truncation order accepted. Measured on the 3-US vertical diagram at the
+#: default settings: correct (17 branches, 2 multiple points, 16 folds) up to K = 45,
+#: wrong from K = 50 (18 branches at 50, 2 at 60; at K = 100 coefficients of 1e103,
+#: at K = 200 a special point at lam = 1.4e45); the Taylor arithmetic is tested
+#: against mpmath to order 30.
+ORDER_MAX = 40
+#: Largest ``eps`` accepted (with the residual bound on, ``eps`` only gives the
+#: first estimate of each step, which the bound then shortens; measured robust on
+#: the 3-US vertical diagram from 1e-12 to 10).
+EPS_MAX = 1.0
+#: Largest ``eps`` accepted with ``residual_tol=None``.
+EPS_MAX_UNBOUNDED = 1e-4
+
+
 def _real(name, v, *, positive=False, allow_inf=False):
     if isinstance(v, bool) or not isinstance(v, numbers.Real) or math.isnan(v) \
             or (not allow_inf and math.isinf(v)):
@@ -53,11 +76,34 @@ class ANMOptions:
     Parameters
     ----------
     order : int
-        Truncation order ``K`` of the series (>= 2).
+        Truncation order ``K`` of the series, in [2, 40] (:data:`ORDER_MAX`:
+        higher orders leave the range where the double-precision Taylor
+        coefficients are trustworthy).
     eps : float
-        Accuracy threshold of the step length formula (> 0).
+        Accuracy threshold of the step length formula, in (0, 1]: the first
+        estimate of each step, ``a* = (eps ||U_1|| / ||U_K||)^(1/(K-1))``,
+        which the residual bound shortens where needed, so that the diagram
+        does not depend on ``eps`` in kind (only in the number of step-length
+        trials). With ``residual_tol=None`` the steps are the ``a*`` themselves
+        and ``eps`` must be <= 1e-4: beyond, the truncation error reaches the
+        bifurcation detectors (e.g. a spurious bifurcation point at eps = 1e-3).
     tol : float
-        Residual max-norm above which a step end is corrected by Newton (> 0).
+        Residual max-norm above which a step end is corrected by Newton (> 0),
+        and the tolerance of that correction.
+    residual_tol : float or None
+        The accuracy guarantee of the branch: the residual max-norm
+        ``max_i |R_i(U(a))|`` of every segment polynomial, sampled at the
+        fractions :data:`RESIDUAL_SAMPLES` of the step (its end included, before
+        any correction), is at most ``residual_tol``; a step that exceeds it is
+        shortened before it is taken. ``None`` switches the bound off (steps
+        from ``eps`` alone, the polynomial then being only as accurate as the
+        series truncation at ``a*``). Default 1e-10. Exceptions: the step across
+        a bifurcation point found from the series with ``bifurcations="record"``
+        (its cleaned series is only checked to 1e-6 at its end) and the short
+        connector or re-expansion segments that end a branch on a located
+        bifurcation point. The bound is on the residual: near a singular point,
+        where the Jacobian is nearly singular, the distance to the true branch
+        can be much larger than the residual.
     max_steps : int
         Maximum number of steps.
     lam_range : (float, float) or None
@@ -71,7 +117,8 @@ class ANMOptions:
         Newton iterations allowed per correction.
     closed_tol : float, optional
         Distance to the start point under which the branch is closed (default
-        ``max(1e-6, 10 eps)``, the accuracy of the series).
+        1e-6; ``max(1e-6, 10 eps)``, the accuracy of the series, when
+        ``residual_tol`` is ``None``).
     collapse : float
         Stop (``STEP_TOO_SMALL``) when a step is shorter than ``collapse`` times
         the longest step of the branch: the series radius collapsing onto a
@@ -87,6 +134,7 @@ class ANMOptions:
     order: int = 20
     eps: float = 1e-6
     tol: float = 1e-10
+    residual_tol: float | None = 1e-10
     max_steps: int = 1000
     lam_range: tuple | None = None
     box: tuple | None = None
@@ -101,10 +149,23 @@ class ANMOptions:
         if self.bifurcations not in ("record", "stop", "off"):
             raise InputError(f"`bifurcations` must be 'record', 'stop' or 'off', got {self.bifurcations!r}")
         o = self.order
-        if isinstance(o, bool) or not isinstance(o, (int, np.integer)) or o < 2:
-            raise InputError(f"`order` must be an integer >= 2, got {o!r}")
+        if isinstance(o, bool) or not isinstance(o, (int, np.integer)) or not 2 <= o <= ORDER_MAX:
+            raise InputError(f"`order` must be an integer in [2, {ORDER_MAX}], got {o!r} (beyond "
+                             f"{ORDER_MAX} the Taylor coefficients leave the range where double "
+                             "precision is trustworthy)")
         _real("eps", self.eps, positive=True)
+        if self.residual_tol is None and self.eps > EPS_MAX_UNBOUNDED:
+            raise InputError(
+                f"`eps` must be <= {EPS_MAX_UNBOUNDED:g} when `residual_tol` is None, got "
+                f"{self.eps!r}: without the residual bound the steps are as long as eps "
+                "allows, and beyond that the truncation error of the series (residual "
+                "~1e-2 at eps = 1e-3 on the 3-US) reaches the bifurcation detectors "
+                "(spurious, duplicated or missed points); keep the residual bound on")
+        if self.eps > EPS_MAX:
+            raise InputError(f"`eps` must be in (0, {EPS_MAX:g}], got {self.eps!r}")
         _real("tol", self.tol, positive=True)
+        if self.residual_tol is not None:
+            _real("residual_tol", self.residual_tol, positive=True)
         ms = self.max_steps
         if isinstance(ms, bool) or not isinstance(ms, (int, np.integer)) or ms < 1:
             raise InputError(f"`max_steps` must be an integer >= 1, got {ms!r}")
@@ -116,7 +177,8 @@ class ANMOptions:
         if self.min_step >= self.max_step:
             raise InputError(f"`min_step` must be < `max_step`, got {self.min_step} >= {self.max_step}")
         if self.closed_tol is None:
-            object.__setattr__(self, "closed_tol", max(1e-6, 10.0 * float(self.eps)))
+            object.__setattr__(self, "closed_tol", 1e-6 if self.residual_tol is not None
+                               else max(1e-6, 10.0 * float(self.eps)))
         _real("closed_tol", self.closed_tol, positive=True)
         if not (isinstance(self.collapse, (int, float)) and 0 <= self.collapse < 1):
             raise InputError(f"`collapse` must be a number in [0, 1), got {self.collapse!r}")
@@ -295,6 +357,7 @@ class ANMContinuer:
         self._rows = None                # relative to its row norms at the branch start
         self._longest = 0.0
         self._skip_sign_once = False
+        self._sizes = [float(np.max(np.abs(U)))]  # max |U| at the step starts
 
     def __iter__(self):
         return self
@@ -378,9 +441,7 @@ class ANMContinuer:
         c.factorisations += 1
         if coeffs is None:
             if ws.status == -2:
-                self._stop(Termination.SINGULAR,
-                           f"{Termination.SINGULAR.value} at {self.problem.lam_name} = {st.U[-1]:.10g}"
-                           f" (rcond {ws.rcond:.2e})")
+                self._singular_stop(ws.rcond)
             else:
                 err = self.problem.tape.domain_error(ws.status)
                 self._stop(Termination.DOMAIN, f"{Termination.DOMAIN.value}: {err}")
@@ -407,6 +468,7 @@ class ANMContinuer:
                 self._det_sign = sign
         a = step_length(coeffs, opts.eps)
         a = min(a, opts.max_step)
+        stepping_over = False
         if opts.bifurcations != "off":
             # power-series analysis: the last coefficients of the series point at a
             # singular point just ahead (geometric progression, ratio a_b)
@@ -420,6 +482,11 @@ class ANMContinuer:
                     return None
                 if done is not None:  # step over the point on the cleaned series
                     coeffs, a = done
+                    stepping_over = True
+        if opts.residual_tol is not None and not stepping_over:
+            a = self._residual_bounded(coeffs, a)
+            if a is None:
+                return None
         longest = self._longest
         collapse = st.step >= 3 and a < opts.collapse * longest
         self._longest = max(longest, a)
@@ -451,7 +518,14 @@ class ANMContinuer:
         if final is not None and a <= 1e-14 * max(1.0, float(np.max(np.abs(st.U)))):
             self._stop(final)
             return None
-        # end point and its correction
+        # end point and its correction: a step end whose residual exceeds tol (and a
+        # tenth of residual_tol, so that the next segment starts well inside the
+        # bound) is corrected, to a tenth of that threshold
+        if opts.residual_tol is None:
+            trigger = target = opts.tol
+        else:
+            trigger = min(opts.tol, 0.1 * opts.residual_tol)
+            target = 0.1 * trigger
         for attempt in range(60):
             Ue = seg(a)
             te = seg.unit_tangent(a)
@@ -469,14 +543,16 @@ class ANMContinuer:
                 return None
             c.residual_evaluations += 1
             corr = 0.0
-            if not res0 <= opts.tol:  # (a NaN residual is corrected too)
+            if not res0 <= trigger:  # (a NaN residual is corrected too)
                 border = te
                 if final is Termination.LAM_RANGE:
                     border = np.zeros_like(te)
                     border[-1] = 1.0  # keep lam on the bound
                     Ue[-1] = hit[2]
                 U_before = Ue.copy()
-                status, its, res, _ = ws.correct(Ue, border, opts.tol, opts.max_newton)
+                status, its, res, _ = ws.correct(Ue, border, target, opts.max_newton)
+                if status == -3 and res <= trigger:
+                    status = -1  # (the tighter target is a margin, not a requirement)
                 c.corrections += 1
                 c.newton_iterations += its
                 c.jacobian_evaluations += its + 1
@@ -507,6 +583,7 @@ class ANMContinuer:
         self.segments.append(seg)
         st.U = Ue
         st.tangent = te
+        self._sizes.append(float(np.max(np.abs(Ue))))
         st.s += a
         st.step += 1
         c.steps += 1
@@ -529,6 +606,87 @@ class ANMContinuer:
         elif st.step >= opts.max_steps:
             self._stop(Termination.MAX_STEPS)
         return seg
+
+    def _singular_stop(self, rcond):
+        """Stop on a bordered matrix the series could not factor: a singular point
+        (``SINGULAR``), or, when the matrix equilibrated by rows and columns is
+        far from singular, a badly scaled one (``BADLY_SCALED``), with the growth
+        of the state over the last steps (a branch running off to infinity)."""
+        st = self.state
+        lam = f"{self.problem.lam_name} = {st.U[-1]:.10g}"
+        scaled_rcond = math.nan
+        try:
+            _, J = self.problem.jacobian_U(st.U)
+            B = np.vstack([J, st.tangent])
+            if np.all(np.isfinite(B)):
+                cols = np.linalg.norm(B, axis=0)
+                S = B.copy()
+                for _ in range(20):  # Ruiz equilibration by row and column max-norms
+                    r = np.sqrt(np.max(np.abs(S), axis=1))
+                    c = np.sqrt(np.max(np.abs(S), axis=0))
+                    S /= np.where(r > 0, r, 1.0)[:, None] * np.where(c > 0, c, 1.0)[None, :]
+                sv = np.linalg.svd(S, compute_uv=False)
+                scaled_rcond = float(sv[-1] / sv[0]) if sv[0] > 0 else 0.0
+        except (TaylorDomainError, np.linalg.LinAlgError):
+            pass
+        if not scaled_rcond > 1e-10:
+            self._stop(Termination.SINGULAR, f"{Termination.SINGULAR.value} at {lam} (rcond {rcond:.2e})")
+            return
+        size = self._sizes
+        k = min(len(size) - 1, 10)
+        grown = (f", max |U| = {size[-1]:.4g}, {size[-1] / size[-1 - k]:.3g} times its value "
+                 f"{k} steps before" if k > 0 and size[-1 - k] > 0 else "")
+        runs_off = k > 0 and size[-1] >= max(size) and size[-1] > 2.0 * size[-1 - k]
+        self._stop(Termination.BADLY_SCALED,
+                   f"{Termination.BADLY_SCALED.value} at {lam}: rcond {rcond:.2e}, but "
+                   f"{scaled_rcond:.2e} after equilibration by rows and columns (column norms "
+                   f"from {float(np.min(cols)):.3g} to {float(np.max(cols)):.3g}){grown}"
+                   + ("; the branch runs off towards infinity" if runs_off else ""))
+
+    def _residual_bounded(self, coeffs, a):
+        """The longest step ``<= a`` whose polynomial satisfies the residual bound.
+
+        The residual max-norm ``|R(U(a'))|`` is evaluated at the fractions
+        :data:`RESIDUAL_SAMPLES` of the step (compiled Horner evaluation and the
+        compiled order-0 residual); while one of them exceeds
+        ``options.residual_tol`` the step is shortened with the truncation model
+        ``|R(U(a'))| ~ C a'^(K+1)`` (by a factor in [0.1, 0.9]). A sample outside
+        the residual's domain halves the step. Returns the step, or ``None``
+        after stopping the branch (``STEP_TOO_SMALL``) when the bound needs a
+        step below ``min_step``.
+        """
+        opts = self.options
+        rtol = opts.residual_tol
+        fr = RESIDUAL_SAMPLES
+        seg = Segment(coeffs, a, 0.0)
+        probe = self._probe
+        worst = math.nan
+        while a >= opts.min_step:
+            # the end first (where the truncation error is largest), then the interior
+            try:
+                r = np.array([probe.residual(seg(a))])
+                self.counters.residual_evaluations += 1
+                if np.all(r <= rtol):
+                    r = np.array([probe.residual(U) for U in seg(fr[:-1] * a)])
+                    self.counters.residual_evaluations += fr.size - 1
+            except TaylorDomainError:
+                a *= 0.5
+                continue
+            if not np.all(np.isfinite(r)):
+                a *= 0.5
+                continue
+            worst = float(np.max(r))
+            if worst <= rtol:
+                return a
+            over = r > rtol
+            g = float(np.min((rtol / r[over]) ** (1.0 / (opts.order + 1))))
+            a *= min(0.9, max(0.1, 0.95 * g))
+            self.counters.residual_shortenings += 1
+        self._stop(Termination.STEP_TOO_SMALL,
+                   f"{Termination.STEP_TOO_SMALL.value}: the residual bound residual_tol = "
+                   f"{rtol:.1e} needs a step below min_step = {opts.min_step:.1e} at "
+                   f"{self.problem.lam_name} = {self.state.U[-1]:.10g} (residual {worst:.2e})")
+        return None
 
     def _end_at(self, U, t, s_end) -> bool:
         """Stop the branch at the bifurcation point ``U`` (the segments already end there)."""
@@ -734,10 +892,13 @@ def continue_branch(problem: Problem, u0, lam0, direction=1, *, order=20, eps=1e
     u0 : (n,) array_like
         Start state; corrected by Newton's method at ``lam0``.
     lam0 : float
+        Start parameter value; inside ``lam_range`` if one is given (else
+        :class:`~flexkin.errors.InputError`).
     direction : {+1, -1}
         Initial direction in ``lam``.
     order, eps, tol, max_steps, lam_range, box
-        See :class:`ANMOptions`; further options as keyword arguments.
+        See :class:`ANMOptions`; further options (``residual_tol``, the residual
+        bound along every segment, ...) as keyword arguments.
     events : sequence of callables ``g(u, lam)``
         Located on the branch (:attr:`Branch.events`).
     callback : callable, optional
@@ -761,6 +922,10 @@ def continue_branch(problem: Problem, u0, lam0, direction=1, *, order=20, eps=1e
     """
     opts = ANMOptions(order=order, eps=eps, tol=tol, max_steps=max_steps, lam_range=lam_range,
                       box=box, **kwargs)
+    lam0 = _real("lam0", lam0)
+    if opts.lam_range is not None and not opts.lam_range[0] <= lam0 <= opts.lam_range[1]:
+        raise InputError(f"`lam0` must lie in `lam_range` = [{opts.lam_range[0]:g}, "
+                         f"{opts.lam_range[1]:g}], got {lam0!r}")
     for g in events:
         if not callable(g):
             raise InputTypeError(f"`events` must be callables g(u, lam), got {type(g).__name__}")

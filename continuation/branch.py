@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, field
 from enum import Enum
@@ -13,6 +14,8 @@ from . import _kernels as K
 from .tape import Tape, trace
 from ..errors import InputError
 
+log = logging.getLogger("flexkin.continuation")
+
 
 class Termination(str, Enum):
     """Why a branch stopped. The values are the messages."""
@@ -22,6 +25,8 @@ class Termination(str, Enum):
     MAX_STEPS = "reached the maximum number of steps"
     CLOSED = "returned to its start point (closed branch)"
     SINGULAR = "the bordered Jacobian is singular (a singular point is reached)"
+    BADLY_SCALED = ("the bordered Jacobian is too badly scaled to factor (not a singular "
+                    "point)")
     STEP_TOO_SMALL = "the step length fell below its minimum (a singular point is near)"
     CORRECTION_FAILED = "the Newton correction of a step end failed"
     DOMAIN = "the residual is not analytic at the current point"
@@ -41,9 +46,14 @@ class Counters:
     series_orders: int = 0
     corrections: int = 0
     newton_iterations: int = 0
+    residual_shortenings: int = 0
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
+
+
+_GAUSS = np.polynomial.legendre.leggauss(20)
+_PANELS = 8
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,7 +68,7 @@ class Segment:
     a_max : float
         Validity range (the step length).
     s0 : float
-        Arc-length of the segment start along the branch.
+        Pseudo-arc-length of the segment start along the branch.
     rcond : float
         Smallest pivot of the bordered Jacobian relative to its largest entry.
     residual_end : float
@@ -110,6 +120,25 @@ class Segment:
         d = self.derivative(a)
         return d / np.linalg.norm(d)
 
+    def arc_length(self, a=None) -> float:
+        """True (Euclidean) arc length of the curve ``U`` in ``(u, lam)`` from 0 to ``a``.
+
+        ``int_0^a ||U'(x)||_2 dx`` by composite Gauss-Legendre quadrature (8
+        panels of 20 nodes) on the segment polynomial; ``a`` defaults to
+        ``a_max``. The pseudo-arc-length ``a`` itself is the projection
+        ``<U(a) - U(0), U_1>`` on the start tangent, shorter than the true length
+        where the branch turns within the step.
+        """
+        a = self.a_max if a is None else float(a)
+        if a == 0.0:
+            return 0.0
+        x, w = _GAUSS
+        edges = np.linspace(0.0, a, _PANELS + 1)
+        h = np.diff(edges)
+        pts = (edges[:-1, None] + 0.5 * h[:, None] * (x[None, :] + 1.0)).reshape(-1)
+        speed = np.linalg.norm(self.derivative(pts), axis=1).reshape(_PANELS, -1)
+        return float(np.sum(0.5 * h * (speed @ w)))
+
 
 @dataclass(frozen=True)
 class SpecialPoint:
@@ -120,7 +149,7 @@ class SpecialPoint:
     kind : str
         ``"fold"``, ``"event"``, ``"extremum"``, ...
     s : float
-        Arc-length along the branch.
+        Pseudo-arc-length along the branch.
     U : (n + 1,) ndarray
         The point ``(u, lam)``.
     tangent : (n + 1,) ndarray
@@ -186,7 +215,12 @@ def _poly_roots_in(p, a_max, margin=1e-9):
 class Branch:
     """A continuous branch: a string of Taylor segments.
 
-    Evaluate it at any arc-length with ``branch(s)``, at any parameter value
+    Positions along a branch are pseudo-arc-lengths ``s``: the sum of the
+    previous step lengths plus ``a``, the projection of ``U(a) - U(0)`` on the
+    step's start tangent (what the ANM expands in). ``s`` is monotone along the
+    branch but is not its true length; :meth:`arc_length` gives that.
+
+    Evaluate it at any pseudo-arc-length with ``branch(s)``, at any parameter value
     with :meth:`at_lam`; its folds (turning points, ``dlam/da = 0``) and user
     events are located by root finding on the segment polynomials, then refined
     by re-expansion of the series at the root.
@@ -218,6 +252,10 @@ class Branch:
         self.direction = direction
         self.message = message or termination.value
         self._event_specs = list(events)
+        #: Candidates (roots of the segment polynomials) whose refinement did not
+        #: converge: not special points, never listed by ``folds``, ``events`` or
+        #: ``special_points``; kept here, kind ``"fold candidate"`` etc., for diagnosis.
+        self.rejected: list[SpecialPoint] = []
         self.bifurcations: list[SpecialPoint] = list(bifurcations)
         self._s0 = np.array([seg.s0 for seg in self.segments])
 
@@ -233,8 +271,47 @@ class Branch:
 
     @property
     def length(self) -> float:
-        """Total pseudo-arc-length."""
+        """Total pseudo-arc-length ``s`` (the sum of the step lengths ``a_max``).
+
+        Each step's ``a`` is the projection of the chord on the step's start
+        tangent, so this depends on the steps (e.g. on ``order``) and is shorter
+        than the true length of the curve; the true length is
+        :meth:`arc_length`.
+        """
         return self.segments[-1].s1 if self.segments else 0.0
+
+    def arc_length(self, s=None) -> float:
+        """True (Euclidean) length of the branch in ``(u, lam)`` up to ``s``.
+
+        Parameters
+        ----------
+        s : float, optional
+            Pseudo-arc-length up to which to measure (default: the whole branch,
+            ``s = length``).
+
+        Returns
+        -------
+        float
+            ``int ||dU/da||_2 da`` over the segments, by Gauss-Legendre
+            quadrature on each segment polynomial (independent of the steps:
+            the same curve gives the same length at any ``order`` or ``eps``).
+            Connector segments and corrected junctions are included as they
+            are (the junction jumps, below the residual bound's effect, are not
+            counted).
+        """
+        if s is None:
+            return float(sum(seg.arc_length() for seg in self.segments))
+        s = float(s)
+        if not (math.isfinite(s) and -1e-12 <= s <= self.length * (1 + 1e-12) + 1e-12):
+            raise InputError(f"`s` must lie in [0, {self.length:.6g}], got {s}")
+        total = 0.0
+        for seg in self.segments:
+            if s >= seg.s1:
+                total += seg.arc_length()
+            else:
+                total += seg.arc_length(max(s - seg.s0, 0.0))
+                break
+        return float(total)
 
     @property
     def start(self) -> np.ndarray:
@@ -259,7 +336,7 @@ class Branch:
         return np.clip(i, 0, len(self.segments) - 1)
 
     def __call__(self, s):
-        """``U(s)`` for arc-length ``s`` (scalar -> (n+1,), array (p,) -> (p, n+1))."""
+        """``U(s)`` for pseudo-arc-length ``s`` (scalar -> (n+1,), array (p,) -> (p, n+1))."""
         if not self.segments:
             raise InputError("the branch has no segments")
         s = np.asarray(s, dtype=float)
@@ -275,13 +352,13 @@ class Branch:
         return out[0] if s.ndim == 0 else out
 
     def tangent(self, s) -> np.ndarray:
-        """Unit tangent at arc-length ``s`` (scalar)."""
+        """Unit tangent at pseudo-arc-length ``s`` (scalar)."""
         i = int(self._locate_s(np.atleast_1d(float(s)))[0])
         seg = self.segments[i]
         return seg.unit_tangent(float(s) - seg.s0)
 
     def sample(self, n: int = 200):
-        """``n`` points equally spaced in arc-length: ``(s (n,), U (n, n+1))``."""
+        """``n`` points equally spaced in pseudo-arc-length: ``(s (n,), U (n, n+1))``."""
         s = np.linspace(0.0, self.length, int(n))
         return s, self(s)
 
@@ -295,12 +372,12 @@ class Branch:
             Polish each state with Newton's method at fixed ``lam`` (to the
             residual tolerance 1e-13) instead of returning the polynomial value.
         return_s : bool
-            Also return the arc-lengths.
+            Also return the pseudo-arc-lengths.
 
         Returns
         -------
         u : (k, n) ndarray
-            The ``k`` states, in order of arc-length (``k`` may be 0).
+            The ``k`` states, in order of pseudo-arc-length (``k`` may be 0).
         s : (k,) ndarray, if ``return_s``
         """
         lam = float(lam)
@@ -335,7 +412,7 @@ class Branch:
         return ws.series(U, t)
 
     def _refine(self, s, scalar, maxit=8):
-        """Refine a root of ``scalar(coeffs) -> polynomial`` near arc-length ``s``.
+        """Refine a root of ``scalar(coeffs) -> polynomial`` near pseudo-arc-length ``s``.
 
         The point is corrected onto ``R = 0``, the series is re-expanded there,
         the root nearest to ``a = 0`` of the new polynomial is taken by Newton's
@@ -378,7 +455,7 @@ class Branch:
         return U, t, s + shift, ok, res
 
     def _roots(self, scalar):
-        """Approximate arc-lengths where ``scalar(coeffs)`` vanishes."""
+        """Approximate pseudo-arc-lengths where ``scalar(coeffs)`` vanishes."""
         found = []
         for seg in self.segments:
             for a in _poly_roots_in(scalar(seg.coeffs), seg.a_max):
@@ -401,6 +478,8 @@ class Branch:
             return c[1:] * np.arange(1, c.size)
 
         pts = []
+        self.rejected = [q for q in self.rejected if q.label != self.names[component]
+                         or q.kind != kind + " candidate"]
         closed = self.termination is Termination.CLOSED
         tiny = 1e-9 * max(1.0, self.length)
         for s in self._roots(dcomp):
@@ -411,11 +490,24 @@ class Branch:
             U, t, s_ref, ok, res = self._refine(s, dcomp)
             if ok is None:
                 continue
-            d2 = self._second_derivative(U, t, component)
             label = self.names[component]
+            if not ok:
+                self._reject(kind, s, s_ref, U, t, label, res)
+                continue
+            d2 = self._second_derivative(U, t, component)
             pts.append(SpecialPoint(kind, s_ref, U, t, label,
                                     {"residual": res, "converged": ok, "d2": d2}))
         return pts
+
+    def _reject(self, kind, s, s_ref, U, t, label, res):
+        """Keep a candidate whose refinement did not converge in :attr:`rejected`."""
+        log.warning("%s candidate at %s ~ %.6g on %s dropped: its refinement did not converge "
+                    "(residual %.3e)", kind, self.names[-1], float(U[-1]), self.name, res)
+        self.rejected.append(SpecialPoint(
+            kind + " candidate", s, U, t, label,
+            {"residual": res, "converged": False, "s_polynomial": float(s),
+             "reason": "the refinement by re-expansion did not converge (a root of the "
+                       "segment polynomial that is not a root on the branch)"}))
 
     def _second_derivative(self, U, t, component):
         coeffs = self._series_at(U, t)
@@ -450,6 +542,9 @@ class Branch:
             U, t, s_ref, ok, res = self._refine(s, gs)
             if ok is None:
                 continue
+            if not ok:
+                self._reject("event", s, s_ref, U, t, label, res)
+                continue
             pts.append(SpecialPoint("event", s_ref, U, t, label,
                                     {"residual": res, "converged": ok,
                                      "g": float(tape.values(U)[0])}))
@@ -476,7 +571,7 @@ class Branch:
     def to_frame(self, per_segment: int = 10):
         """Samples of the branch as a :class:`pandas.DataFrame`.
 
-        ``per_segment`` points per segment (equally spaced in its arc-length),
+        ``per_segment`` points per segment (equally spaced in its pseudo-arc-length),
         plus the final end point; columns ``segment, s`` and the names of
         ``(u, lam)``.
         """
@@ -514,6 +609,7 @@ class Branch:
             "termination": self.termination.name,
             "message": self.message,
             "length": self.length,
+            "arc_length": self.arc_length() if self.segments else 0.0,
             "counters": self.counters.as_dict(),
             "samples": {"s": s.tolist(), **{nm: U[:, j].tolist() for j, nm in enumerate(names)}},
             "steps": [{"s0": seg.s0, "a_max": seg.a_max, "U0": seg.start.tolist(),
