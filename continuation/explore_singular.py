@@ -91,10 +91,19 @@ def singular_along(problem: Problem, U, *, h: float = 1e-2, rtol: float = 1e-6) 
     if not is_singular_start(problem, U, rtol=1e-4):
         return False
     n = problem.n
+    # At a crossing of singular curves the kernel is two-dimensional and the extended system
+    # built at ``u`` itself is singular: then start the probe Newton from ``u`` nudged along a
+    # few fixed directions (deterministic), where the kernel is one-dimensional again.
+    nudges = [np.zeros(n)] + [h * np.cos(np.arange(n) * (k + 1) + k) for k in range(3)]
     for lam in (U[-1] - h, U[-1] + h):
-        try:
-            s = solve_singular(problem, float(lam), U[:n], maxiter=25)
-        except (ConvergenceError, SingularJacobianError, InputError, np.linalg.LinAlgError):
+        s = None
+        for du in nudges:
+            try:
+                s = solve_singular(problem, float(lam), U[:n] + du, maxiter=25)
+                break
+            except (ConvergenceError, SingularJacobianError, InputError, np.linalg.LinAlgError):
+                continue
+        if s is None:
             return False
         if abs(s.mu) > 1e-8 or np.max(np.abs(problem.wrap(s.U - U)[:n])) > 100 * h:
             return False
