@@ -25,17 +25,244 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from . import _kernels as K
+from .errors import TaylorDomainError
+from .problem import Problem
 
 
+# --- compiled helpers ---------------------------------------------------------------
+#
+# The monitoring of every ANM step (determinant sign, series analysis) and the location
+# of a flagged point (bisection and golden section on the step polynomial) used to be
+# numpy calls on arrays of a few entries, dominated by call overhead (about 120 us per
+# determinant probe); they are compiled here, a whole bisection or golden search in one
+# call. The kernels reuse the compiled Jacobian sweep and LU of ``_kernels``.
+
+# status codes of the probe kernels (besides a node index >= 0: a domain error there)
+_OK = -1
+_NOT_FINITE_POINT = -5
+_NOT_FINITE_JACOBIAN = -6
+
+
+@njit(cache=True)
+def _lu_sign_logdet(LU, piv):
+    """Sign of ``det`` and ``sum log(|u_ii| + 1e-300)`` from in-place LU factors."""
+    m = LU.shape[0]
+    sign = 1
+    zero = False
+    s = 0.0
+    for i in range(m):
+        d = LU[i, i]
+        if d == 0.0:
+            zero = True
+        elif d < 0.0:
+            sign = -sign
+        if piv[i] != i:
+            sign = -sign
+        s += math.log(abs(d) + 1e-300)
+    return (0 if zero else sign), s
+
+
+@njit(cache=True)
+def _series_indicator_kernel(coeffs, align_tol, ratio_tol, unit_last):
+    """Core of :func:`series_indicator` on the last four rows of ``coeffs``.
+
+    Returns ``(flag, a_b)``: flag 1 aligned and steady, 0 not, -1 a vanishing
+    coefficient (then ``a_b`` is nan and ``unit_last`` is left untouched).
+    """
+    K_ = coeffs.shape[0] - 1
+    m = coeffs.shape[1]
+    unit = np.empty((4, m))
+    norms = np.empty(4)
+    for q in range(4):
+        s = 0.0
+        for j in range(m):
+            v = coeffs[K_ - 3 + q, j]
+            s += v * v
+        nq = math.sqrt(s)
+        if nq == 0.0:
+            return -1, math.nan
+        norms[q] = nq
+        for j in range(m):
+            unit[q, j] = coeffs[K_ - 3 + q, j] / nq
+    cos = np.empty(3)
+    ratios = np.empty(3)
+    for q in range(3):
+        c = 0.0
+        for j in range(m):
+            c += unit[q, j] * unit[q + 1, j]
+        cos[q] = c
+        ratios[q] = norms[q] / norms[q + 1]
+    s0 = np.sign(cos[0])
+    aligned = True
+    for q in range(3):
+        if not (abs(cos[q]) > 1.0 - align_tol) or np.sign(cos[q]) != s0:
+            aligned = False
+    rmax = max(ratios[0], max(ratios[1], ratios[2]))
+    rmin = min(ratios[0], min(ratios[1], ratios[2]))
+    steady = rmax <= (1.0 + ratio_tol) * rmin
+    for j in range(m):
+        unit_last[j] = unit[3, j]
+    return (1 if (aligned and steady) else 0), ratios[2] * np.sign(cos[2])
+
+
+@njit(cache=True)
+def _bdet_at(T, G, ops, ia, ib, ic, pc, out, U, t, r, J, A, piv):
+    """``(status, sign, log|det|)`` of the bordered matrix ``[J(U); t^T]``."""
+    m = U.shape[0]
+    n = m - 1
+    for j in range(m):
+        if not math.isfinite(U[j]):
+            return _NOT_FINITE_POINT, 0, math.nan
+    f = K.eval_jacobian(T, G, ops, ia, ib, ic, pc, m, out, U, r, J)
+    if f >= 0:
+        return f, 0, math.nan
+    for i in range(n):
+        for j in range(m):
+            v = J[i, j]
+            if not math.isfinite(v):
+                return _NOT_FINITE_JACOBIAN, 0, math.nan
+            A[i, j] = v
+    for j in range(m):
+        A[n, j] = t[j]
+    if K.lu_factor(A, piv) == 0.0:
+        return _OK, 0, -math.inf
+    sign, s = _lu_sign_logdet(A, piv)
+    return _OK, sign, s
+
+
+@njit(cache=True)
+def _poly_point(coeffs, a, U, t):
+    """``U = U(a)`` and ``t = U'(a)`` of ``sum_k coeffs[k] a^k`` (Horner, as
+    :meth:`Segment.__call__` and :meth:`Segment.derivative`)."""
+    K_ = coeffs.shape[0] - 1
+    m = coeffs.shape[1]
+    for j in range(m):
+        U[j] = 0.0
+        t[j] = 0.0
+    for k in range(K_, -1, -1):
+        for j in range(m):
+            U[j] = U[j] * a + coeffs[k, j]
+    for k in range(K_, 0, -1):
+        for j in range(m):
+            t[j] = t[j] * a + k * coeffs[k, j]
+
+
+@njit(cache=True)
+def _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, a, U, t, r, J, A, piv):
+    """``(status, sign, log|det|)`` of ``[J(U(a)); U'(a)^T]`` on a segment polynomial."""
+    _poly_point(coeffs, a, U, t)
+    return _bdet_at(T, G, ops, ia, ib, ic, pc, out, U, t, r, J, A, piv)
+
+
+@njit(cache=True)
+def _bisect_kernel(T, G, ops, ia, ib, ic, pc, out, coeffs, lo, hi, s_lo, xtol):
+    """Bisection on the sign of ``det [J(U(a)); U'(a)^T]`` (see :func:`_bisect_sign`).
+
+    Returns ``(status, a)``.
+    """
+    m = coeffs.shape[1]
+    U = np.empty(m)
+    t = np.empty(m)
+    r = np.empty(m - 1)
+    J = np.empty((m - 1, m))
+    A = np.empty((m, m))
+    piv = np.empty(m, dtype=np.int64)
+    for _ in range(200):
+        if hi - lo <= xtol:
+            break
+        mid = 0.5 * (lo + hi)
+        st, sm, _g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, mid, U, t, r, J, A, piv)
+        if st != _OK:
+            return st, mid
+        if sm == 0:
+            return _OK, mid
+        if sm == s_lo:
+            lo = mid
+        else:
+            hi = mid
+    return _OK, 0.5 * (lo + hi)
+
+
+@njit(cache=True)
+def _golden_dip_kernel(T, G, ops, ia, ib, ic, pc, out, coeffs, a_max, xtol):
+    """Golden-section minimum of ``log|det [J(U(a)); U'(a)^T]|`` relative to ``a = 0``
+    (see :func:`locate_dip`). Returns ``(status, a, value)``."""
+    m = coeffs.shape[1]
+    U = np.empty(m)
+    t = np.empty(m)
+    r = np.empty(m - 1)
+    J = np.empty((m - 1, m))
+    A = np.empty((m, m))
+    piv = np.empty(m, dtype=np.int64)
+    st, sg, ref = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, 0.0, U, t, r, J, A, piv)
+    if st != _OK:
+        return st, 0.0, math.nan
+    if sg == 0:
+        ref = -math.inf
+    grid = np.linspace(0.0, a_max, 9)
+    vals = np.empty(9)
+    j = 0
+    for q in range(9):
+        st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, grid[q], U, t, r, J, A, piv)
+        if st != _OK:
+            return st, grid[q], math.nan
+        vals[q] = -math.inf if sg == 0 else g - ref
+        if vals[q] < vals[j]:
+            j = q
+    lo = grid[max(j - 1, 0)]
+    hi = grid[min(j + 1, 8)]
+    gr = (math.sqrt(5.0) - 1.0) / 2.0
+    x1 = hi - gr * (hi - lo)
+    x2 = lo + gr * (hi - lo)
+    st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x1, U, t, r, J, A, piv)
+    if st != _OK:
+        return st, x1, math.nan
+    f1 = -math.inf if sg == 0 else g - ref
+    st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x2, U, t, r, J, A, piv)
+    if st != _OK:
+        return st, x2, math.nan
+    f2 = -math.inf if sg == 0 else g - ref
+    while hi - lo > xtol * max(1.0, hi):
+        if f1 < f2:
+            hi = x2
+            x2 = x1
+            f2 = f1
+            x1 = hi - gr * (hi - lo)
+            st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x1, U, t, r, J, A, piv)
+            if st != _OK:
+                return st, x1, math.nan
+            f1 = -math.inf if sg == 0 else g - ref
+        else:
+            lo = x1
+            x1 = x2
+            f1 = f2
+            x2 = lo + gr * (hi - lo)
+            st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x2, U, t, r, J, A, piv)
+            if st != _OK:
+                return st, x2, math.nan
+            f2 = -math.inf if sg == 0 else g - ref
+        if min(f1, f2) == -math.inf:
+            break
+    a = x1 if f1 < f2 else x2
+    return _OK, a, min(f1, min(f2, vals[j]))
 def bordered_det_sign(LU: np.ndarray, piv: np.ndarray) -> int:
-    """Sign of the determinant from in-place LU factors with row pivots ``piv``."""
-    d = np.diag(LU)
-    if np.any(d == 0):
-        return 0
-    swaps = int(np.count_nonzero(piv != np.arange(piv.size)))
-    return int(np.prod(np.sign(d))) * (-1 if swaps % 2 else 1)
+    """Sign of the determinant from in-place LU factors with row pivots ``piv``
+    (as left by :func:`continuation._kernels.lu_factor`); 0 if a pivot vanishes."""
+    return int(_lu_sign_logdet(LU, piv)[0])
+
+
+def bordered_det_sign_logdet(LU: np.ndarray, piv: np.ndarray) -> tuple[int, float]:
+    """Sign of the determinant and ``sum_i log(|LU[i, i]| + 1e-300)`` in one call.
+
+    The pair the ANM step monitor computes from the step's own factors (the sign
+    for :func:`bordered_det_sign`, the log-modulus for the even-crossing test),
+    without rebuilding the diagonal in numpy.
+    """
+    sign, logdet = _lu_sign_logdet(LU, piv)
+    return int(sign), float(logdet)
 
 
 def series_indicator(coeffs: np.ndarray, *, align_tol: float = 1e-3, ratio_tol: float = 2e-2):
@@ -48,20 +275,14 @@ def series_indicator(coeffs: np.ndarray, *, align_tol: float = 1e-3, ratio_tol: 
         decay geometrically; the signed distance ``a_b`` to the singular point
         they point at (``U_{k+1} ~ U_k / a_b``); the unit direction ``u_b``.
     """
-    K_ = coeffs.shape[0] - 1
-    if K_ < 5:
-        return False, math.nan, np.zeros(coeffs.shape[1])
-    last = coeffs[K_ - 3:]
-    norms = np.linalg.norm(last, axis=1)
-    if np.any(norms == 0):
-        return False, math.nan, np.zeros(coeffs.shape[1])
-    unit = last / norms[:, None]
-    cos = np.sum(unit[:-1] * unit[1:], axis=1)
-    ratios = norms[:-1] / norms[1:]
-    aligned = np.all(np.abs(cos) > 1.0 - align_tol) and np.all(np.sign(cos) == np.sign(cos[0]))
-    steady = np.max(ratios) <= (1.0 + ratio_tol) * np.min(ratios)
-    a_b = float(ratios[-1] * np.sign(cos[-1]))
-    return bool(aligned and steady), a_b, unit[-1]
+    coeffs = np.ascontiguousarray(coeffs, dtype=float)
+    unit = np.zeros(coeffs.shape[1])
+    if coeffs.shape[0] - 1 < 5:
+        return False, math.nan, unit
+    flag, a_b = _series_indicator_kernel(coeffs, float(align_tol), float(ratio_tol), unit)
+    if flag < 0:
+        return False, math.nan, unit
+    return bool(flag), float(a_b), unit
 
 
 def clean_series(coeffs: np.ndarray, a_b: float) -> np.ndarray:
@@ -137,15 +358,184 @@ def analyze_point(problem, U, rtol: float = 1e-7, scale: float | None = None) ->
 
 
 def _abe_matrices(problem, U, Phi, Psi):
+    """``B[j, k, l] = psi_j^T R''(U)[phi_k, phi_l]``.
+
+    By polarisation, ``R''[v, w] = c2(v + w) - c2(v) - c2(w)`` and
+    ``R''[v, v] = 2 c2(v)``, ``c2(d)`` the second Taylor coefficient of
+    ``R(U + a d)`` (Taylor arithmetic, exact), with ``c2(phi_k)`` computed once
+    per column: ``d (d + 1) / 2`` series evaluations in all.
+    """
     d = Phi.shape[1]
+    U = np.asarray(U, dtype=float)
     B = np.zeros((Psi.shape[1], d, d))
+    if type(problem).second_derivative is not Problem.second_derivative:  # a user override
+        for k in range(d):
+            for l in range(k, d):
+                B[:, k, l] = B[:, l, k] = Psi.T @ problem.second_derivative(U, Phi[:, k], Phi[:, l])
+        return B
+    zero = np.zeros_like(U)
+
+    def c2(v):
+        return problem.series(np.stack([U, v, zero]))[2]
+
+    own = [c2(Phi[:, k]) for k in range(d)]
     for k in range(d):
-        for l in range(k, d):
-            w = problem.second_derivative(U, Phi[:, k], Phi[:, l])
-            v = Psi.T @ w
-            B[:, k, l] = v
-            B[:, l, k] = v
+        B[:, k, k] = Psi.T @ (2.0 * own[k])
+        for l in range(k + 1, d):
+            B[:, k, l] = B[:, l, k] = Psi.T @ (c2(Phi[:, k] + Phi[:, l]) - own[k] - own[l])
     return B
+
+
+# multistart Newton of the algebraic bifurcation equations: a start that has not halved
+# its best residual over this many iterations is stalled (it heads for a complex
+# solution); converged starts get at least this many extra Newton steps, and more while
+# the steps still shrink (to machine precision, also at a double line)
+_ABE_PATIENCE = 10
+_ABE_POLISH = 3
+_ABE_MAXIT = 60
+_ABE_TOL = 1e-10       # residual max-norm, relative to max |B|, of a solution
+_ABE_SAME_LINE = 1e-7  # |<x, y>| >= 1 - this: the same line
+
+
+@njit(cache=True)
+def _abe_multistart_kernel(B, X, scale, maxit, patience, polish, lines, stats):
+    """Newton on ``[x^T B_j x = 0 (j < m), |x|^2 = 1]`` from every row of ``X``.
+
+    Each start runs until it converges (residual ``<= 1e-10 scale``, then
+    at least ``polish`` more steps and on while the steps shrink), stalls (its best residual not halved over
+    ``patience`` iterations), hits a singular Newton matrix, or ``maxit``
+    iterations. The steps are damped to length 0.5 and followed by a projection
+    onto the sphere (as before compilation). A converged start that is not on a
+    line already found (``|<x, y>| < 1 - 1e-7``) adds its unit vector to
+    ``lines`` (in start order). ``stats`` receives (converged, stalled,
+    Newton steps taken). Returns the number of lines.
+    """
+    m = B.shape[0]
+    d = B.shape[1]
+    x = np.empty(d)
+    Jb = np.empty((m, d))
+    F = np.empty(d)
+    A = np.empty((d, d))
+    piv = np.empty(d, dtype=np.int64)
+    dx = np.empty(d)
+    best = np.empty(maxit + 1)
+    tol = _ABE_TOL * scale
+    count = 0
+    n_conv = 0
+    n_stall = 0
+    n_steps = 0
+    for s in range(X.shape[0]):
+        for k in range(d):
+            x[k] = X[s, k]
+        extra = -1      # >= 0: converged, polishing
+        last = math.inf  # norms of the last two Newton steps
+        prev = math.inf
+        done = False
+        for it in range(maxit + 1):
+            res = 0.0
+            finite = True
+            for j in range(m):
+                fj = 0.0
+                for k in range(d):
+                    acc = 0.0
+                    for l in range(d):
+                        acc += B[j, k, l] * x[l]
+                    Jb[j, k] = acc
+                    fj += acc * x[k]
+                F[j] = fj
+                if not math.isfinite(fj):
+                    finite = False
+                elif abs(fj) > res:
+                    res = abs(fj)
+            if not finite:
+                break
+            nx = 0.0
+            for k in range(d):
+                nx += x[k] * x[k]
+            F[m] = nx - 1.0
+            if extra < 0 and res <= tol:
+                extra = 0
+            if extra >= 0:
+                # polish: full Newton steps while they still shrink (a double line
+                # converges only linearly), at least ``polish`` of them
+                if last < 1e-15 or (extra >= polish and last >= prev):
+                    done = True
+                    break
+                extra += 1
+            else:
+                b = res if it == 0 else min(best[it - 1], res)
+                best[it] = b
+                if it >= patience and b > 0.5 * best[it - patience]:
+                    break
+            if it == maxit:
+                break
+            for j in range(m):
+                for k in range(d):
+                    A[j, k] = 2.0 * Jb[j, k]
+            for k in range(d):
+                A[m, k] = 2.0 * x[k]
+            for k in range(d):
+                dx[k] = -F[k]
+            if K.lu_factor(A, piv) == 0.0:
+                break
+            K.lu_solve(A, piv, dx)
+            nrm = 0.0
+            for k in range(d):
+                nrm += dx[k] * dx[k]
+            nrm = math.sqrt(nrm)
+            if not math.isfinite(nrm):
+                break
+            f = min(1.0, 0.5 / max(nrm, 1e-300))
+            nx = 0.0
+            for k in range(d):
+                x[k] += dx[k] * f
+                nx += x[k] * x[k]
+            nx = math.sqrt(nx)
+            for k in range(d):
+                x[k] /= nx
+            prev = last
+            last = nrm
+            n_steps += 1
+        if extra >= 0 and not done:  # (maxit reached while polishing)
+            done = True
+        if not done:
+            n_stall += 1
+            continue
+        n_conv += 1
+        new = True
+        for q in range(count):
+            c = 0.0
+            for k in range(d):
+                c += x[k] * lines[q, k]
+            if abs(c) >= 1.0 - _ABE_SAME_LINE:
+                new = False
+                break
+        if new:
+            nx = 0.0
+            for k in range(d):
+                nx += x[k] * x[k]
+            nx = math.sqrt(nx)
+            for k in range(d):
+                lines[count, k] = x[k] / nx
+            count += 1
+    stats[0] = n_conv
+    stats[1] = n_stall
+    stats[2] = n_steps
+    return count
+
+
+def _abe_multistart(B, X):
+    """Real unit solutions of ``xi^T B_j xi = 0`` by compiled multistart Newton from
+    the rows of ``X`` (any ``d >= 2``), one vector per line, in the order of the
+    first start reaching each line; and the counters ``(converged, stalled, steps)``."""
+    B = np.ascontiguousarray(B, dtype=float)
+    X = np.array(X, dtype=float, order="C")
+    X /= np.linalg.norm(X, axis=1, keepdims=True)
+    scale = max(float(np.max(np.abs(B))), 1e-300) if B.size else 1e-300
+    lines = np.empty_like(X)
+    stats = np.zeros(3, dtype=np.int64)
+    count = _abe_multistart_kernel(B, X, scale, _ABE_MAXIT, _ABE_PATIENCE, _ABE_POLISH, lines, stats)
+    return [lines[i].copy() for i in range(count)], tuple(int(v) for v in stats)
 
 
 def _solve_abe(B, rng, n_starts):
@@ -170,32 +560,9 @@ def _solve_abe(B, rng, n_starts):
         if abs(abs(x) - 1.0) < 1e-12:
             out = out[:1]
         return out, False
-    # multistart Newton on [xi^T B_j xi = 0, |xi|^2 = 1], vectorised over starts
+    # multistart Newton on [xi^T B_j xi = 0, |xi|^2 = 1], compiled, start by start
     X = rng.standard_normal((n_starts, d))
-    X /= np.linalg.norm(X, axis=1, keepdims=True)
-    for _ in range(60):
-        BX = np.einsum("jkl,sl->sjk", B, X)            # (s, m, d)
-        F = np.concatenate([np.einsum("sjk,sk->sj", BX, X), (np.sum(X * X, 1) - 1.0)[:, None]], 1)
-        Jm = np.concatenate([2.0 * BX, 2.0 * X[:, None, :]], 1)  # (s, d, d)
-        try:
-            dx = np.linalg.solve(Jm, -F[..., None])[..., 0]
-        except np.linalg.LinAlgError:
-            dx = np.linalg.lstsq(Jm.reshape(-1, d), -F.reshape(-1), rcond=None)[0]
-            dx = np.broadcast_to(dx, X.shape)
-        dx = np.where(np.isfinite(dx), dx, 0.0)
-        nrm = np.linalg.norm(dx, axis=1, keepdims=True)
-        X = X + dx * np.minimum(1.0, 0.5 / np.maximum(nrm, 1e-300))
-        X /= np.linalg.norm(X, axis=1, keepdims=True)
-        if np.max(nrm) < 1e-15:
-            break
-    BX = np.einsum("jkl,sl->sjk", B, X)
-    F = np.einsum("sjk,sk->sj", BX, X)
-    scale = max(np.max(np.abs(B)), 1e-300)
-    good = np.max(np.abs(F), axis=1) <= 1e-10 * scale
-    out: list[np.ndarray] = []
-    for x in X[good]:
-        if all(abs(float(x @ y)) < 1.0 - 1e-7 for y in out):
-            out.append(x / np.linalg.norm(x))
+    out, _stats = _abe_multistart(B, X)
     return out, False
 
 
@@ -249,25 +616,66 @@ def bifurcation_tangents(problem, analysis: PointAnalysis, *, n_starts: int | No
     return BifurcationDirections(rays, degenerate, B)
 
 
+def _probe_args(problem):
+    """Scratch arrays and tape arrays for the compiled probes of ``problem``, or
+    ``None`` when its Jacobian is not the one of its tape (a subclass overriding
+    :meth:`Problem.jacobian_U`; then the probes go through that method)."""
+    if type(problem).jacobian_U is not Problem.jacobian_U:
+        return None
+    tape = problem.tape
+    return (np.zeros((tape.n_nodes, 2)), np.empty((tape.n_nodes, problem.n + 1)), *tape.args(),
+            tape.out)
+
+
+def _probe_error(problem, status):
+    """The error for a probe kernel status other than success."""
+    if status >= 0:
+        return problem.tape.domain_error(int(status))
+    if status == _NOT_FINITE_POINT:
+        return TaylorDomainError("probe", "the polynomial point is not finite")
+    return TaylorDomainError("probe", "the Jacobian is not finite at the polynomial point")
+
+
+def _scratch(m):
+    return (np.empty(m), np.empty(m), np.empty(m - 1), np.empty((m - 1, m)), np.empty((m, m)),
+            np.empty(m, dtype=np.int64))
+
+
 def _det_sign_on(problem, seg, a):
     """Sign of ``det [J(U(a)); U'(a)^T]`` at the polynomial point ``U(a)``."""
-    _, J = problem.jacobian_U(seg(a))
-    return int(np.sign(np.linalg.det(np.vstack([J, seg.derivative(a)]))))
+    args = _probe_args(problem)
+    if args is None:
+        _, J = problem.jacobian_U(seg(a))
+        return int(np.sign(np.linalg.det(np.vstack([J, seg.derivative(a)]))))
+    coeffs = np.ascontiguousarray(seg.coeffs, dtype=float)
+    st, sign, _ = _seg_bdet(*args, coeffs, float(a), *_scratch(coeffs.shape[1]))
+    if st != _OK:
+        raise _probe_error(problem, st)
+    return int(sign)
 
 
 def _bisect_sign(problem, seg, lo, hi, s_lo, xtol):
-    for _ in range(200):
-        if hi - lo <= xtol:
-            break
-        mid = 0.5 * (lo + hi)
-        sm = _det_sign_on(problem, seg, mid)
-        if sm == 0:
-            return mid
-        if sm == s_lo:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
+    """Bisection on the sign of ``det [J(U(a)); U'(a)^T]`` in ``[lo, hi]`` (``s_lo`` the
+    sign at ``lo``): the midpoint of the last bracket, or a point where it vanishes."""
+    args = _probe_args(problem)
+    if args is None:
+        for _ in range(200):
+            if hi - lo <= xtol:
+                break
+            mid = 0.5 * (lo + hi)
+            sm = _det_sign_on(problem, seg, mid)
+            if sm == 0:
+                return mid
+            if sm == s_lo:
+                lo = mid
+            else:
+                hi = mid
+        return 0.5 * (lo + hi)
+    st, a = _bisect_kernel(*args, np.ascontiguousarray(seg.coeffs, dtype=float), float(lo),
+                           float(hi), int(s_lo), float(xtol))
+    if st != _OK:
+        raise _probe_error(problem, st)
+    return float(a)
 
 
 def locate_bifurcation(ws, seg, a_lo: float, a_hi: float, *, xtol: float = 1e-14):
@@ -325,8 +733,17 @@ def locate_bifurcation(ws, seg, a_lo: float, a_hi: float, *, xtol: float = 1e-14
 
 def normalized_logdet(problem, U, t, ref: float = 0.0) -> float:
     """``log |det [J; t^T]| - ref`` (``-inf`` exactly at a singular point)."""
-    _, J = problem.jacobian_U(U)
-    sign, logdet = np.linalg.slogdet(np.vstack([J, t]))
+    args = _probe_args(problem)
+    if args is None:
+        _, J = problem.jacobian_U(U)
+        sign, logdet = np.linalg.slogdet(np.vstack([J, t]))
+        return -math.inf if sign == 0 else float(logdet - ref)
+    U = np.ascontiguousarray(U, dtype=float)
+    t = np.ascontiguousarray(t, dtype=float)
+    m = U.shape[0]
+    st, sign, logdet = _bdet_at(*args, U, t, *_scratch(m)[2:])
+    if st != _OK:
+        raise _probe_error(problem, st)
     return -math.inf if sign == 0 else float(logdet - ref)
 
 
@@ -336,6 +753,13 @@ def locate_dip(problem, seg, *, xtol: float = 1e-13):
     determinant nearly vanishes without changing sign (an even crossing, e.g.
     a point where three branches meet) when ``value`` is very negative; the
     value is relative to the determinant at the segment start."""
+    args = _probe_args(problem)
+    if args is not None:  # the whole search in one compiled call
+        st, a, val = _golden_dip_kernel(*args, np.ascontiguousarray(seg.coeffs, dtype=float),
+                                        float(seg.a_max), float(xtol))
+        if st != _OK:
+            raise _probe_error(problem, st)
+        return float(a), float(val)
     ref = normalized_logdet(problem, seg(0.0), seg.derivative(0.0))
     f = lambda a: normalized_logdet(problem, seg(a), seg.derivative(a), ref)  # noqa: E731
     grid = np.linspace(0.0, seg.a_max, 9)
@@ -375,5 +799,5 @@ def start_on_ray(ws, U_point, ray, delta: float, tol: float = 1e-12):
 
 
 __all__ = ["BifurcationDirections", "PointAnalysis", "analyze_point", "bifurcation_tangents",
-           "bordered_det_sign", "clean_series", "locate_bifurcation", "locate_dip", "normalized_logdet",
-           "series_indicator", "start_on_ray"]
+           "bordered_det_sign", "bordered_det_sign_logdet", "clean_series", "locate_bifurcation",
+           "locate_dip", "normalized_logdet", "series_indicator", "start_on_ray"]

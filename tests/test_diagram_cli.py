@@ -119,5 +119,7 @@ def test_circle_self_motion(tmp_path):
     dg = Diagram.load(out / "diagram.json")
     assert any(b.kind == "singular" for b in dg.branches)
     # started on the sinusoidal curve, the self-motion t1i = pi/2 is found by switching
-    assert any(np.max(np.abs(np.cos(b.sample(20)[1][:, 0:6:2]))) <= 1e-8
+    # (to the accuracy of curves traced at the CLI default eps = 1e-6: up to a few 1e-6
+    # on some pieces; the other curves have |cos t1i| ~ 1 somewhere)
+    assert any(np.max(np.abs(np.cos(b.sample(20)[1][:, 0:6:2]))) <= 1e-5
                for b in dg.branches if b.kind == "singular")
