@@ -401,10 +401,11 @@ _ABE_SAME_LINE = 1e-7  # |<x, y>| >= 1 - this: the same line
 def _abe_multistart_kernel(B, X, scale, maxit, patience, polish, lines, stats):
     """Newton on ``[x^T B_j x = 0 (j < m), |x|^2 = 1]`` from every row of ``X``.
 
-    Each start runs until it converges (residual ``<= 1e-10 scale``, then
-    at least ``polish`` more steps and on while the steps shrink), stalls (its best residual not halved over
-    ``patience`` iterations), hits a singular Newton matrix, or ``maxit``
-    iterations. The steps are damped to length 0.5 and followed by a projection
+    Each start runs until it converges (residual ``<= 1e-10 scale``, then at
+    least ``polish`` more steps and on while the steps shrink and the residual
+    does not grow; the iterate of least residual is kept), stalls (its best
+    residual not halved over ``patience`` iterations), hits a singular Newton
+    matrix, or ``maxit`` iterations. The steps are damped to length 0.5 and followed by a projection
     onto the sphere (as before compilation). A converged start that is not on a
     line already found (``|<x, y>| < 1 - 1e-7``) adds its unit vector to
     ``lines`` (in start order). ``stats`` receives (converged, stalled,
@@ -418,6 +419,7 @@ def _abe_multistart_kernel(B, X, scale, maxit, patience, polish, lines, stats):
     A = np.empty((d, d))
     piv = np.empty(d, dtype=np.int64)
     dx = np.empty(d)
+    xb = np.empty(d)
     best = np.empty(maxit + 1)
     tol = _ABE_TOL * scale
     count = 0
@@ -430,7 +432,7 @@ def _abe_multistart_kernel(B, X, scale, maxit, patience, polish, lines, stats):
         extra = -1      # >= 0: converged, polishing
         last = math.inf  # norms of the last two Newton steps
         prev = math.inf
-        done = False
+        rbest = math.inf
         for it in range(maxit + 1):
             res = 0.0
             finite = True
@@ -456,10 +458,16 @@ def _abe_multistart_kernel(B, X, scale, maxit, patience, polish, lines, stats):
             if extra < 0 and res <= tol:
                 extra = 0
             if extra >= 0:
-                # polish: full Newton steps while they still shrink (a double line
-                # converges only linearly), at least ``polish`` of them
+                # polish: Newton steps while they shrink (a double line converges only
+                # linearly), at least ``polish`` of them, keeping the iterate of least
+                # residual (near a double line a step can leave the line again)
+                if res < rbest:
+                    rbest = res
+                    for k in range(d):
+                        xb[k] = x[k]
+                elif res > rbest:
+                    break
                 if last < 1e-15 or (extra >= polish and last >= prev):
-                    done = True
                     break
                 extra += 1
             else:
@@ -496,11 +504,11 @@ def _abe_multistart_kernel(B, X, scale, maxit, patience, polish, lines, stats):
             prev = last
             last = nrm
             n_steps += 1
-        if extra >= 0 and not done:  # (maxit reached while polishing)
-            done = True
-        if not done:
+        if extra < 0:
             n_stall += 1
             continue
+        for k in range(d):
+            x[k] = xb[k]
         n_conv += 1
         new = True
         for q in range(count):

@@ -248,3 +248,79 @@ def test_series_indicator_matches_the_numpy_formula():
     zero = np.zeros((K_ + 1, 3))
     ok, dist, direction = series_indicator(zero)
     assert not ok and math.isnan(dist) and not direction.any()
+
+
+@pytest.mark.parametrize("eps", [1e-14, 1e-12, 0.0])
+def test_multistart_near_a_double_line_returns_only_solutions(eps):
+    """x1 x3 = 0 and x1 x3 + x2^2 - eps x3^2 = 0: a simple line e1 and, near e3, two
+    lines at angle ~ 2 sqrt(eps) (one double line at eps = 0), in random
+    orthonormal coordinates. Newton converges only linearly near e3 and its steps
+    can leave it again: every returned vector must solve the equations, and the
+    lines are the two of the closed form (e1, and e3 within the merge angle)."""
+    rng = np.random.default_rng(17)
+    b1 = np.zeros((3, 3))
+    b1[0, 2] = b1[2, 0] = 0.5
+    b2 = b1.copy()
+    b2[1, 1] = 1.0
+    b2[2, 2] = -eps
+    for _ in range(10):
+        Q = np.linalg.qr(rng.standard_normal((3, 3)))[0]
+        M = rng.standard_normal((2, 2))  # any invertible mix of the equations
+        B = np.einsum("ij,jkl->ikl", M, np.stack([Q @ b1 @ Q.T, Q @ b2 @ Q.T]))
+        lines, _ = bif._abe_multistart(B, rng.standard_normal((240, 3)))
+        scale = np.max(np.abs(B))
+        for x in lines:
+            assert np.max(np.abs(np.einsum("jkl,k,l->j", B, x, x))) <= 1e-10 * scale
+        same_lines([s * x for x in lines for s in (1, -1)], [Q[:, 0], Q[:, 2]], 1e-6)
+
+
+def _abe_numpy_reference(B, X, iterations=60):
+    """The multistart as it was before compilation: every start for all
+    ``iterations`` damped Newton steps (LAPACK solves), then the solutions kept."""
+    X = X / np.linalg.norm(X, axis=1, keepdims=True)
+    for _ in range(iterations):
+        BX = np.einsum("jkl,sl->sjk", B, X)
+        F = np.concatenate([np.einsum("sjk,sk->sj", BX, X), (np.sum(X * X, 1) - 1.0)[:, None]], 1)
+        Jm = np.concatenate([2.0 * BX, 2.0 * X[:, None, :]], 1)
+        dx = np.linalg.solve(Jm, -F[..., None])[..., 0]
+        nrm = np.linalg.norm(dx, axis=1, keepdims=True)
+        X = X + dx * np.minimum(1.0, 0.5 / np.maximum(nrm, 1e-300))
+        X /= np.linalg.norm(X, axis=1, keepdims=True)
+    F = np.einsum("jkl,sk,sl->sj", B, X, X)
+    out = []
+    for x in X[np.max(np.abs(F), axis=1) <= 1e-10 * np.max(np.abs(B))]:
+        if all(abs(x @ y) < 1.0 - 1e-7 for y in out):
+            out.append(x)
+    return out
+
+
+# the ABE of a crossing of singular curves of the 3-US on the circle (rho, z) = (10, 10)
+# (eps = 1e-6): two real lines, one of them nearly double (smallest singular value of
+# the Newton matrix there ~1e-7 relative); a first compiled version returned a third,
+# spurious line (a polishing step left the double line, residual 3e-7)
+CIRCLE_CROSSING_ABE = np.array([
+    [[-4.34266180019361, 2.190197292958285, -3.985023073840751],
+     [2.190197292958285, -0.9751747057804155, -0.07680600940388455],
+     [-3.985023073840751, -0.07680600940388455, -0.2311733646716508]],
+    [[-0.4088926992517283, 1.227717166929366, 0.16678388597017973],
+     [1.227717166929366, -3.771323802945947, -0.5524790938987962],
+     [0.16678388597017973, -0.5524790938987962, -0.08163570292439827]]])
+
+
+@pytest.mark.parametrize("case", ["circle crossing", "kernel-6 point"])
+def test_multistart_finds_the_lines_of_the_numpy_reference(case):
+    if case == "circle crossing":
+        B = CIRCLE_CROSSING_ABE
+    else:
+        p = ThreeUS(R, ALPHA).problem(vertical(0.0, 0.0))
+        an = analyze_point(p, np.array([np.pi, 0, np.pi, 0, np.pi, 0, 0.0]))
+        B = bif._abe_matrices(p, an.U, an.kernel, an.left_kernel)
+    d = B.shape[1]
+    X = np.random.default_rng(0).standard_normal((60 * 2 ** (d - 1), d))
+    lines, _ = bif._abe_multistart(B, X)
+    scale = np.max(np.abs(B))
+    for x in lines:
+        assert np.max(np.abs(np.einsum("jkl,k,l->j", B, x, x))) <= 1e-10 * scale
+    ref = _abe_numpy_reference(B, X)
+    assert len(lines) == len(ref) == (2 if d == 3 else 8)
+    same_lines([s * x for x in lines for s in (1, -1)], ref, 1e-10)
