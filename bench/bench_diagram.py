@@ -82,7 +82,8 @@ def _summary(dg) -> dict:
     return {"branches": len(dg.branches), "steps": c.steps, "res": c.residual_evaluations,
             "jac": c.jacobian_evaluations, "lu": c.factorisations, "rays": rays,
             "points": ", ".join(f"{v} {k}" for k, v in sorted(kinds.items())),
-            "pending": dg.meta.get("pending", 0)}
+            "pending": dg.meta.get("pending", 0), "failed": dg.meta.get("failed_rays", 0),
+            "curves": dg.meta.get("n_curves")}
 
 
 # parts of a run for the profile split: (label, function name, file suffix, caller name or None)
@@ -134,6 +135,45 @@ def _profile(fn, eps, parts) -> list:
     return [[label, t, t / total] for label, t in out] + [["total (profiled)", total, 1.0]]
 
 
+def _probes() -> list:
+    """CPU time per call of the bifurcation helpers on the vertical-path problem
+    (best of 3 batches): the functions keep their names and signatures across
+    the baseline and the current tree."""
+    import numpy as np
+
+    from flexkin.continuation import bifurcation as bif
+    from flexkin.continuation.anm import _Workspace, initial_tangent
+    from flexkin.continuation.branch import Segment
+    from flexkin.models import ThreeUS, screw_motion_branches, screw_motion_state, vertical
+
+    p = ThreeUS(10.0, np.pi / 2).problem(vertical(0.0, 0.0))
+    U = np.append(screw_motion_state(*screw_motion_branches(5.0, 10.0, np.pi / 2)["plus_zero"]), 5.0)
+    ws = _Workspace(p, 20)
+    coeffs = ws.series(U, initial_tangent(p, U))
+    seg = Segment(coeffs, 1.0, 0.0)
+    s0 = bif._det_sign_on(p, seg, 0.0)
+    an = bif.analyze_point(p, np.zeros(7))
+    calls = [
+        ("bordered_det_sign (sign from the step's LU)", lambda: bif.bordered_det_sign(ws.LU, ws.piv), 2000),
+        ("series_indicator (K = 20)", lambda: bif.series_indicator(coeffs), 2000),
+        ("one determinant probe on a segment", lambda: bif._det_sign_on(p, seg, 0.3), 500),
+        ("bisection on a segment to 1e-14 (47 probes)", lambda: bif._bisect_sign(p, seg, 0.0, 1.0, s0, 1e-14), 40),
+        ("locate_dip (golden section on a segment)", lambda: bif.locate_dip(p, seg), 40),
+        ("bifurcation_tangents at a kernel-6 point (1920 starts)", lambda: bif.bifurcation_tangents(p, an), 5),
+    ]
+    out = []
+    for label, f, n in calls:
+        f()
+        best = float("inf")
+        for _ in range(3):
+            c0 = time.process_time()
+            for _ in range(n):
+                f()
+            best = min(best, (time.process_time() - c0) / n)
+        out.append([label, best])
+    return out
+
+
 def worker(profile: bool) -> None:
     """Serve requests from stdin: ``case eps`` -> one JSON line (time, cpu, counts)."""
     cases = _cases()
@@ -142,6 +182,9 @@ def worker(profile: bool) -> None:
     print(json.dumps({"ready": True}), flush=True)
     for line in sys.stdin:
         req = json.loads(line)
+        if req.get("probes"):
+            print(json.dumps({"probes": _probes()}), flush=True)
+            continue
         fn = cases[req["case"]]
         if req.get("profile"):
             parts = _PARTS_SINGULAR if req["case"].startswith("circle") else _PARTS_REGULAR
@@ -235,36 +278,62 @@ def run(rounds: int, baseline: str | None, profile: bool):
         for case in dict.fromkeys(c for c, _ in CASES):
             for side, w in sides.items():
                 profiles[(case, side)] = w.ask(case=case, eps=1e-6, profile=True)["profile"]
+    probes = {side: w.ask(probes=True)["probes"] for side, w in sides.items()}
     for w in sides.values():
         w.close()
-    return best, profiles, list(sides)
+    return best, profiles, probes, list(sides)
 
 
 def table(best, sides) -> str:
-    head = ("| diagram | eps | branches | steps | res. evals | Jac. evals | LU | tangent rays | wall time [s] "
-            "| CPU time [s] | points | rays left |\n|---|---|---|---|---|---|---|---|---|---|---|---|")
+    head = ("| diagram | eps | branches (curves) | steps | res. evals | Jac. evals | LU | tangent rays "
+            "| wall time [s] | CPU time [s] | points | rays left |\n|---|---|---|---|---|---|---|---|---|---|---|---|")
     body = []
     for case, eps in CASES:
         r = best[(case, eps, "current")]
-        body.append(f"| {case} | {eps:.0e} | {r['branches']} | {r['steps']} | {r['res']} | {r['jac']} | "
+        nb = f"{r['branches']}" + (f" ({r['curves']})" if r.get("curves") is not None else "")
+        body.append(f"| {case} | {eps:.0e} | {nb} | {r['steps']} | {r['res']} | {r['jac']} | "
                     f"{r['lu']} | {r['rays']} | {r['time']:.2f} | {r['cpu']:.2f} | {r['points']} | "
                     f"{r['pending']} |")
     return "\n".join([head, *body])
 
 
+def _result_keys(case: str) -> tuple:
+    """What must agree between the two sides: the branches (the closed curves of
+    singular points on the circle, whose division into pieces is not a result),
+    the points by kind, the tangent rays, the rays left and failed. Step counts
+    are shown, not compared (ulp-level differences in a ray may move one step)."""
+    return ("curves" if case.startswith("circle") else "branches", "points", "rays", "pending",
+            "failed")
+
+
 def comparison(best) -> str:
     head = ("| diagram | eps | baseline wall [s] | current wall [s] | wall ratio | baseline CPU [s] "
-            "| current CPU [s] | CPU ratio | same results |\n|---|---|---|---|---|---|---|---|---|")
+            "| current CPU [s] | CPU ratio | steps (baseline / current) | same results |\n"
+            "|---|---|---|---|---|---|---|---|---|---|")
     body = []
-    keys = ("branches", "steps", "rays", "points", "pending")
     for case, eps in CASES:
         b, c = best[(case, eps, "baseline")], best[(case, eps, "current")]
+        keys = _result_keys(case)
         same = all(b[k] == c[k] for k in keys)
         diff = "" if same else " (" + ", ".join(f"{k} {b[k]} -> {c[k]}" for k in keys if b[k] != c[k]) + ")"
         body.append(f"| {case} | {eps:.0e} | {b['time']:.3f} | {c['time']:.3f} | {b['time'] / c['time']:.2f} | "
                     f"{b['cpu']:.3f} | {c['cpu']:.3f} | {b['cpu'] / c['cpu']:.2f} | "
-                    f"{'yes' if same else 'no'}{diff} |")
+                    f"{b['steps']} / {c['steps']} | {'yes' if same else 'no'}{diff} |")
     return "\n".join([head, *body])
+
+
+def probe_table(probes, sides) -> str:
+    head = ("**Per call (CPU time, best of 3 batches)**\n\n| call | " + " | ".join(f"{s} [us]" for s in sides)
+            + (" | ratio |" if len(sides) == 2 else " |"))
+    sep = "|---|" + "---|" * len(sides) + ("---|" if len(sides) == 2 else "")
+    body = []
+    for i, (label, _) in enumerate(probes[sides[-1]]):
+        ts = [probes[s][i][1] for s in sides]
+        row = f"| {label} | " + " | ".join(f"{1e6 * t:.1f}" for t in ts) + " |"
+        if len(sides) == 2:
+            row += f" {ts[0] / ts[1]:.1f} |"
+        body.append(row)
+    return "\n".join([head, sep, *body])
 
 
 def profile_tables(profiles, sides) -> str:
@@ -299,13 +368,14 @@ def main(argv=None):
         return
     load0 = os.getloadavg()
     t_start = time.time()
-    best, profiles, sides = run(args.rounds, args.baseline or None, args.profile)
+    best, profiles, probes, sides = run(args.rounds, args.baseline or None, args.profile)
     load1 = os.getloadavg()
     parts = [table(best, sides)]
     if "baseline" in sides:
         parts.append(f"Baseline commit {args.baseline} against the working tree, same session, "
                      f"workers alternating; best of {args.rounds} rounds; ratio = baseline / current.\n\n"
                      + comparison(best))
+    parts.append(probe_table(probes, sides))
     if profiles:
         parts.append(profile_tables(profiles, sides))
     text = "\n\n".join(parts)
