@@ -17,13 +17,14 @@ side the best wall time and the best CPU time (``time.process_time``) over the
 rounds are kept; the table gives baseline / current ratios and the counts of
 both sides (the results must agree).
 
-``--profile`` adds, per side, the split of one run of each diagram into its
+``--cold`` adds the first run in a fresh process with an empty numba cache
+(compilation included). ``--profile`` adds, per side, the split of one run of each diagram into its
 parts (cProfile cumulative times, so the Python-heavy parts are inflated by the
 profiler's overhead; the compiled kernels are not).
 
 Run from the repository root::
 
-    python bench/bench_diagram.py [--rounds N] [--baseline REV] [--profile] [--no-write]
+    python bench/bench_diagram.py [--rounds N] [--baseline REV] [--profile] [--cold] [--no-write]
 
 Nothing here asserts on time.
 """
@@ -176,10 +177,12 @@ def _probes() -> list:
 
 def worker(profile: bool) -> None:
     """Serve requests from stdin: ``case eps`` -> one JSON line (time, cpu, counts)."""
+    t0, c0 = time.perf_counter(), time.process_time()
     cases = _cases()
-    for name in cases:  # warm-up: numba cache, tape templates
+    for name in cases:  # warm-up: numba cache (or compilation), tape templates
         cases[name](1e-6)
-    print(json.dumps({"ready": True}), flush=True)
+    print(json.dumps({"ready": True, "warmup_wall": time.perf_counter() - t0,
+                      "warmup_cpu": time.process_time() - c0}), flush=True)
     for line in sys.stdin:
         req = json.loads(line)
         if req.get("probes"):
@@ -213,8 +216,10 @@ def baseline_tree(rev: str) -> Path:
 
 
 class Worker:
-    def __init__(self, label: str, pythonpath: Path | None, profile: bool):
+    def __init__(self, label: str, pythonpath: Path | None, profile: bool, numba_cache: str | None = None):
         env = dict(os.environ)
+        if numba_cache is not None:
+            env["NUMBA_CACHE_DIR"] = numba_cache
         if pythonpath is not None:  # (put before the editable install's finder)
             env["PYTHONPATH"] = str(pythonpath) + os.pathsep + env.get("PYTHONPATH", "")
         self.label = label
@@ -228,6 +233,7 @@ class Worker:
         ready = self._read()
         if not ready.get("ready"):
             raise RuntimeError(f"{label} worker did not start: {ready}")
+        self.warmup = ready
 
     def _read(self) -> dict:
         line = self.proc.stdout.readline()
@@ -256,6 +262,21 @@ def current_tree() -> Path:
     if not link.exists():
         link.symlink_to(ROOT, target_is_directory=True)
     return dest
+
+
+def cold_starts(baseline: str | None) -> dict:
+    """Per side: the first run of both diagrams in a fresh process with an empty numba
+    cache (imports, compilation of every kernel the diagrams use, the two runs)."""
+    trees = {"current": current_tree()}
+    if baseline:
+        trees = {"baseline": baseline_tree(baseline), **trees}
+    out = {}
+    for side, tree in trees.items():
+        with tempfile.TemporaryDirectory(prefix="flexkin-numba-") as cache:
+            w = Worker(side, tree, False, numba_cache=cache)
+            out[side] = w.warmup
+            w.close()
+    return out
 
 
 def run(rounds: int, baseline: str | None, profile: bool):
@@ -360,6 +381,8 @@ def main(argv=None):
     ap.add_argument("--baseline", default=DEFAULT_BASELINE,
                     help="git revision to compare with ('' for none; default %(default)s)")
     ap.add_argument("--profile", action="store_true", help="add the profile split of each side")
+    ap.add_argument("--cold", action="store_true",
+                    help="also time a first run with an empty numba cache on each side")
     ap.add_argument("--no-write", action="store_true", help="print only, do not update docs/benchmarks.md")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -368,6 +391,7 @@ def main(argv=None):
         return
     load0 = os.getloadavg()
     t_start = time.time()
+    cold = cold_starts(args.baseline or None) if args.cold else {}
     best, profiles, probes, sides = run(args.rounds, args.baseline or None, args.profile)
     load1 = os.getloadavg()
     parts = [table(best, sides)]
@@ -376,6 +400,10 @@ def main(argv=None):
                      f"workers alternating; best of {args.rounds} rounds; ratio = baseline / current.\n\n"
                      + comparison(best))
     parts.append(probe_table(probes, sides))
+    if cold:
+        parts.append("**First run with an empty numba cache** (imports, compilation, one run of each "
+                     "diagram at eps = 1e-6; one process per side)\n\n| side | wall [s] | CPU [s] |\n|---|---|---|\n"
+                     + "\n".join(f"| {s} | {r['warmup_wall']:.1f} | {r['warmup_cpu']:.1f} |" for s, r in cold.items()))
     if profiles:
         parts.append(profile_tables(profiles, sides))
     text = "\n\n".join(parts)
@@ -395,7 +423,8 @@ def main(argv=None):
         BEGIN,
         "## Full diagrams (issue: bifurcation diagrams; issue 6: speed where it is lost)",
         "",
-        f"Generated by `python bench/bench_diagram.py{' --profile' if args.profile else ''}` on "
+        f"Generated by `python bench/bench_diagram.py --rounds {args.rounds}"
+        f"{' --profile' if args.profile else ''}{' --cold' if args.cold else ''}` on "
         f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime(t_start))} in "
         f"{time.time() - t_start:.0f} s, commit {commit}{' (with uncommitted changes)' if dirty else ''}, "
         f"{cpu}, {os.cpu_count()} cores, load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f} at "

@@ -34,16 +34,23 @@ from .problem import Problem
 
 # --- compiled helpers ---------------------------------------------------------------
 #
-# The monitoring of every ANM step (determinant sign, series analysis) and the location
-# of a flagged point (bisection and golden section on the step polynomial) used to be
-# numpy calls on arrays of a few entries, dominated by call overhead (about 120 us per
-# determinant probe); they are compiled here, a whole bisection or golden search in one
-# call. The kernels reuse the compiled Jacobian sweep and LU of ``_kernels``.
+# The monitoring of every ANM step (determinant sign) and the location of a flagged
+# point (bisection and golden section on the step polynomial) used to be numpy calls on
+# arrays of a few entries, dominated by call overhead; they are compiled here, a whole
+# bisection or golden search in one call, reusing the compiled Jacobian sweep and LU of
+# ``_kernels``. Every probe goes through one compiled entry point, :func:`_probe_kernel`
+# (numba compiles each cached entry point with everything it calls: one entry point
+# instead of four saves about 0.6 s of a cold-cache first run).
 
 # status codes of the probe kernels (besides a node index >= 0: a domain error there)
 _OK = -1
 _NOT_FINITE_POINT = -5
 _NOT_FINITE_JACOBIAN = -6
+# what :func:`_probe_kernel` does
+_AT_POINT = 0     # det [J(U); t^T] at a given point U with border t
+_ON_SEGMENT = 1   # det [J(U(a)); U'(a)^T] at a point a of a segment polynomial
+_BISECT = 2       # bisection on the sign of the latter in [lo, hi]
+_GOLDEN = 3       # golden-section minimum of its log-modulus on [0, hi]
 
 
 @njit(cache=True)
@@ -65,54 +72,25 @@ def _lu_sign_logdet(LU, piv):
     return (0 if zero else sign), s
 
 
-@njit(cache=True)
-def _series_indicator_kernel(coeffs, align_tol, ratio_tol, unit_last):
-    """Core of :func:`series_indicator` on the last four rows of ``coeffs``.
-
-    Returns ``(flag, a_b)``: flag 1 aligned and steady, 0 not, -1 a vanishing
-    coefficient (then ``a_b`` is nan and ``unit_last`` is left untouched).
-    """
-    K_ = coeffs.shape[0] - 1
-    m = coeffs.shape[1]
-    unit = np.empty((4, m))
-    norms = np.empty(4)
-    for q in range(4):
-        s = 0.0
-        for j in range(m):
-            v = coeffs[K_ - 3 + q, j]
-            s += v * v
-        nq = math.sqrt(s)
-        if nq == 0.0:
-            return -1, math.nan
-        norms[q] = nq
-        for j in range(m):
-            unit[q, j] = coeffs[K_ - 3 + q, j] / nq
-    cos = np.empty(3)
-    ratios = np.empty(3)
-    for q in range(3):
-        c = 0.0
-        for j in range(m):
-            c += unit[q, j] * unit[q + 1, j]
-        cos[q] = c
-        ratios[q] = norms[q] / norms[q + 1]
-    s0 = np.sign(cos[0])
-    aligned = True
-    for q in range(3):
-        if not (abs(cos[q]) > 1.0 - align_tol) or np.sign(cos[q]) != s0:
-            aligned = False
-    rmax = max(ratios[0], max(ratios[1], ratios[2]))
-    rmin = min(ratios[0], min(ratios[1], ratios[2]))
-    steady = rmax <= (1.0 + ratio_tol) * rmin
-    for j in range(m):
-        unit_last[j] = unit[3, j]
-    return (1 if (aligned and steady) else 0), ratios[2] * np.sign(cos[2])
-
-
-@njit(cache=True)
-def _bdet_at(T, G, ops, ia, ib, ic, pc, out, U, t, r, J, A, piv):
-    """``(status, sign, log|det|)`` of the bordered matrix ``[J(U); t^T]``."""
+@njit
+def _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, a, U, t, r, J, A, piv):
+    """``(status, sign, log|det|)`` of the bordered matrix ``[J(U); t^T]``; with
+    ``a >= 0``, ``U = U(a)`` and ``t = U'(a)`` of the segment polynomial ``coeffs``
+    first (Horner's rule, as :meth:`Segment.__call__` and :meth:`Segment.derivative`),
+    else ``U`` and ``t`` as given."""
     m = U.shape[0]
     n = m - 1
+    if a >= 0.0:
+        K_ = coeffs.shape[0] - 1
+        for j in range(m):
+            U[j] = 0.0
+            t[j] = 0.0
+        for k in range(K_, -1, -1):
+            for j in range(m):
+                U[j] = U[j] * a + coeffs[k, j]
+        for k in range(K_, 0, -1):
+            for j in range(m):
+                t[j] = t[j] * a + k * coeffs[k, j]
     for j in range(m):
         if not math.isfinite(U[j]):
             return _NOT_FINITE_POINT, 0, math.nan
@@ -134,34 +112,21 @@ def _bdet_at(T, G, ops, ia, ib, ic, pc, out, U, t, r, J, A, piv):
 
 
 @njit(cache=True)
-def _poly_point(coeffs, a, U, t):
-    """``U = U(a)`` and ``t = U'(a)`` of ``sum_k coeffs[k] a^k`` (Horner, as
-    :meth:`Segment.__call__` and :meth:`Segment.derivative`)."""
-    K_ = coeffs.shape[0] - 1
-    m = coeffs.shape[1]
-    for j in range(m):
-        U[j] = 0.0
-        t[j] = 0.0
-    for k in range(K_, -1, -1):
-        for j in range(m):
-            U[j] = U[j] * a + coeffs[k, j]
-    for k in range(K_, 0, -1):
-        for j in range(m):
-            t[j] = t[j] * a + k * coeffs[k, j]
+def _probe_kernel(mode, T, G, ops, ia, ib, ic, pc, out, coeffs, P, lo, hi, s_lo, xtol):
+    """The determinant probes, by ``mode``; returns ``(status, sign, value, a)``.
 
+    * ``_AT_POINT``: sign and ``log|det [J(U); t^T]|`` at ``U = P[0]``, ``t = P[1]``;
+    * ``_ON_SEGMENT``: the same at ``U(lo)``, ``U'(lo)`` of the polynomial ``coeffs``;
+    * ``_BISECT``: bisection on that sign in ``[lo, hi]`` (``s_lo`` the sign at ``lo``)
+      until the bracket is at most ``xtol`` or the sign vanishes at a midpoint;
+      ``a`` is the midpoint of the last bracket (or that point);
+    * ``_GOLDEN``: minimum over ``[0, hi]`` of the log-modulus relative to ``a = 0``:
+      9-point grid, then golden section on the bracket of the grid minimum to a
+      relative ``xtol``, stopped when a value is ``-inf`` (an exactly singular
+      point); ``value`` the least value seen.
 
-@njit(cache=True)
-def _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, a, U, t, r, J, A, piv):
-    """``(status, sign, log|det|)`` of ``[J(U(a)); U'(a)^T]`` on a segment polynomial."""
-    _poly_point(coeffs, a, U, t)
-    return _bdet_at(T, G, ops, ia, ib, ic, pc, out, U, t, r, J, A, piv)
-
-
-@njit(cache=True)
-def _bisect_kernel(T, G, ops, ia, ib, ic, pc, out, coeffs, lo, hi, s_lo, xtol):
-    """Bisection on the sign of ``det [J(U(a)); U'(a)^T]`` (see :func:`_bisect_sign`).
-
-    Returns ``(status, a)``.
+    On a status other than ``_OK`` (a domain error at node ``status >= 0``, a
+    point or Jacobian not finite) ``a`` is where it happened.
     """
     m = coeffs.shape[1]
     U = np.empty(m)
@@ -170,60 +135,60 @@ def _bisect_kernel(T, G, ops, ia, ib, ic, pc, out, coeffs, lo, hi, s_lo, xtol):
     J = np.empty((m - 1, m))
     A = np.empty((m, m))
     piv = np.empty(m, dtype=np.int64)
-    for _ in range(200):
-        if hi - lo <= xtol:
-            break
-        mid = 0.5 * (lo + hi)
-        st, sm, _g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, mid, U, t, r, J, A, piv)
-        if st != _OK:
-            return st, mid
-        if sm == 0:
-            return _OK, mid
-        if sm == s_lo:
-            lo = mid
-        else:
-            hi = mid
-    return _OK, 0.5 * (lo + hi)
-
-
-@njit(cache=True)
-def _golden_dip_kernel(T, G, ops, ia, ib, ic, pc, out, coeffs, a_max, xtol):
-    """Golden-section minimum of ``log|det [J(U(a)); U'(a)^T]|`` relative to ``a = 0``
-    (see :func:`locate_dip`). Returns ``(status, a, value)``."""
-    m = coeffs.shape[1]
-    U = np.empty(m)
-    t = np.empty(m)
-    r = np.empty(m - 1)
-    J = np.empty((m - 1, m))
-    A = np.empty((m, m))
-    piv = np.empty(m, dtype=np.int64)
+    if mode == _AT_POINT:
+        for j in range(m):
+            U[j] = P[0, j]
+            t[j] = P[1, j]
+        st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, -1.0, U, t, r, J, A, piv)
+        return st, sg, g, 0.0
+    if mode == _ON_SEGMENT:
+        st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, lo, U, t, r, J, A, piv)
+        return st, sg, g, lo
+    if mode == _BISECT:
+        for _ in range(200):
+            if hi - lo <= xtol:
+                break
+            mid = 0.5 * (lo + hi)
+            st, sm, _g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, mid, U, t, r, J, A, piv)
+            if st != _OK:
+                return st, 0, math.nan, mid
+            if sm == 0:
+                return _OK, 0, math.nan, mid
+            if sm == s_lo:
+                lo = mid
+            else:
+                hi = mid
+        return _OK, 0, math.nan, 0.5 * (lo + hi)
+    # _GOLDEN: f(a) = log|det| at a - log|det| at 0 (-inf where exactly singular)
     st, sg, ref = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, 0.0, U, t, r, J, A, piv)
     if st != _OK:
-        return st, 0.0, math.nan
+        return st, 0, math.nan, 0.0
     if sg == 0:
         ref = -math.inf
-    grid = np.linspace(0.0, a_max, 9)
+    a_max = hi
+    step = a_max / 8.0
     vals = np.empty(9)
     j = 0
     for q in range(9):
-        st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, grid[q], U, t, r, J, A, piv)
+        x = a_max if q == 8 else q * step  # (as np.linspace(0, a_max, 9))
+        st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x, U, t, r, J, A, piv)
         if st != _OK:
-            return st, grid[q], math.nan
+            return st, 0, math.nan, x
         vals[q] = -math.inf if sg == 0 else g - ref
         if vals[q] < vals[j]:
             j = q
-    lo = grid[max(j - 1, 0)]
-    hi = grid[min(j + 1, 8)]
+    lo = max(j - 1, 0) * step
+    hi = a_max if j + 1 >= 8 else (j + 1) * step
     gr = (math.sqrt(5.0) - 1.0) / 2.0
     x1 = hi - gr * (hi - lo)
     x2 = lo + gr * (hi - lo)
     st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x1, U, t, r, J, A, piv)
     if st != _OK:
-        return st, x1, math.nan
+        return st, 0, math.nan, x1
     f1 = -math.inf if sg == 0 else g - ref
     st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x2, U, t, r, J, A, piv)
     if st != _OK:
-        return st, x2, math.nan
+        return st, 0, math.nan, x2
     f2 = -math.inf if sg == 0 else g - ref
     while hi - lo > xtol * max(1.0, hi):
         if f1 < f2:
@@ -233,7 +198,7 @@ def _golden_dip_kernel(T, G, ops, ia, ib, ic, pc, out, coeffs, a_max, xtol):
             x1 = hi - gr * (hi - lo)
             st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x1, U, t, r, J, A, piv)
             if st != _OK:
-                return st, x1, math.nan
+                return st, 0, math.nan, x1
             f1 = -math.inf if sg == 0 else g - ref
         else:
             lo = x1
@@ -242,12 +207,14 @@ def _golden_dip_kernel(T, G, ops, ia, ib, ic, pc, out, coeffs, a_max, xtol):
             x2 = lo + gr * (hi - lo)
             st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x2, U, t, r, J, A, piv)
             if st != _OK:
-                return st, x2, math.nan
+                return st, 0, math.nan, x2
             f2 = -math.inf if sg == 0 else g - ref
         if min(f1, f2) == -math.inf:
             break
     a = x1 if f1 < f2 else x2
-    return _OK, a, min(f1, min(f2, vals[j]))
+    return _OK, 0, min(f1, min(f2, vals[j])), a
+
+
 def bordered_det_sign(LU: np.ndarray, piv: np.ndarray) -> int:
     """Sign of the determinant from in-place LU factors with row pivots ``piv``
     (as left by :func:`continuation._kernels.lu_factor`); 0 if a pivot vanishes."""
@@ -275,14 +242,22 @@ def series_indicator(coeffs: np.ndarray, *, align_tol: float = 1e-3, ratio_tol: 
         decay geometrically; the signed distance ``a_b`` to the singular point
         they point at (``U_{k+1} ~ U_k / a_b``); the unit direction ``u_b``.
     """
-    coeffs = np.ascontiguousarray(coeffs, dtype=float)
-    unit = np.zeros(coeffs.shape[1])
-    if coeffs.shape[0] - 1 < 5:
-        return False, math.nan, unit
-    flag, a_b = _series_indicator_kernel(coeffs, float(align_tol), float(ratio_tol), unit)
-    if flag < 0:
-        return False, math.nan, unit
-    return bool(flag), float(a_b), unit
+    coeffs = np.asarray(coeffs, dtype=float)
+    K_ = coeffs.shape[0] - 1
+    if K_ < 5:
+        return False, math.nan, np.zeros(coeffs.shape[1])
+    last = coeffs[K_ - 3:]
+    # one Gram matrix instead of a dozen small numpy calls (this runs at every step)
+    gram = (last @ last.T).tolist()
+    norms = [math.sqrt(gram[q][q]) for q in range(4)]
+    if min(norms) == 0.0:
+        return False, math.nan, np.zeros(coeffs.shape[1])
+    cos = [gram[q][q + 1] / (norms[q] * norms[q + 1]) for q in range(3)]
+    ratios = [norms[q] / norms[q + 1] for q in range(3)]
+    sgn = [math.copysign(1.0, c) if c != 0.0 else 0.0 for c in cos]
+    aligned = all(abs(c) > 1.0 - align_tol for c in cos) and sgn[1] == sgn[0] and sgn[2] == sgn[0]
+    steady = max(ratios) <= (1.0 + ratio_tol) * min(ratios)
+    return bool(aligned and steady), float(ratios[2] * sgn[2]), last[3] / norms[3]
 
 
 def clean_series(coeffs: np.ndarray, a_b: float) -> np.ndarray:
@@ -644,9 +619,17 @@ def _probe_error(problem, status):
     return TaylorDomainError("probe", "the Jacobian is not finite at the polynomial point")
 
 
-def _scratch(m):
-    return (np.empty(m), np.empty(m), np.empty(m - 1), np.empty((m - 1, m)), np.empty((m, m)),
-            np.empty(m, dtype=np.int64))
+_NO_POINT = np.zeros((2, 1))
+_NO_COEFFS = np.zeros((1, 1))
+
+
+def _probe(problem, args, mode, coeffs=_NO_COEFFS, P=_NO_POINT, lo=0.0, hi=0.0, s_lo=0, xtol=0.0):
+    """One call of :func:`_probe_kernel`; raises the domain error of a failed probe."""
+    st, sign, value, a = _probe_kernel(mode, *args, coeffs, P, float(lo), float(hi), int(s_lo),
+                                       float(xtol))
+    if st != _OK:
+        raise _probe_error(problem, st)
+    return int(sign), float(value), float(a)
 
 
 def _det_sign_on(problem, seg, a):
@@ -656,10 +639,7 @@ def _det_sign_on(problem, seg, a):
         _, J = problem.jacobian_U(seg(a))
         return int(np.sign(np.linalg.det(np.vstack([J, seg.derivative(a)]))))
     coeffs = np.ascontiguousarray(seg.coeffs, dtype=float)
-    st, sign, _ = _seg_bdet(*args, coeffs, float(a), *_scratch(coeffs.shape[1]))
-    if st != _OK:
-        raise _probe_error(problem, st)
-    return int(sign)
+    return _probe(problem, args, _ON_SEGMENT, coeffs, lo=a)[0]
 
 
 def _bisect_sign(problem, seg, lo, hi, s_lo, xtol):
@@ -679,11 +659,8 @@ def _bisect_sign(problem, seg, lo, hi, s_lo, xtol):
             else:
                 hi = mid
         return 0.5 * (lo + hi)
-    st, a = _bisect_kernel(*args, np.ascontiguousarray(seg.coeffs, dtype=float), float(lo),
-                           float(hi), int(s_lo), float(xtol))
-    if st != _OK:
-        raise _probe_error(problem, st)
-    return float(a)
+    coeffs = np.ascontiguousarray(seg.coeffs, dtype=float)
+    return _probe(problem, args, _BISECT, coeffs, lo=lo, hi=hi, s_lo=s_lo, xtol=xtol)[2]
 
 
 def locate_bifurcation(ws, seg, a_lo: float, a_hi: float, *, xtol: float = 1e-14):
@@ -746,12 +723,8 @@ def normalized_logdet(problem, U, t, ref: float = 0.0) -> float:
         _, J = problem.jacobian_U(U)
         sign, logdet = np.linalg.slogdet(np.vstack([J, t]))
         return -math.inf if sign == 0 else float(logdet - ref)
-    U = np.ascontiguousarray(U, dtype=float)
-    t = np.ascontiguousarray(t, dtype=float)
-    m = U.shape[0]
-    st, sign, logdet = _bdet_at(*args, U, t, *_scratch(m)[2:])
-    if st != _OK:
-        raise _probe_error(problem, st)
+    P = np.array([np.asarray(U, dtype=float), np.asarray(t, dtype=float)])
+    sign, logdet, _ = _probe(problem, args, _AT_POINT, np.zeros((1, P.shape[1])), P)
     return -math.inf if sign == 0 else float(logdet - ref)
 
 
@@ -763,11 +736,9 @@ def locate_dip(problem, seg, *, xtol: float = 1e-13):
     value is relative to the determinant at the segment start."""
     args = _probe_args(problem)
     if args is not None:  # the whole search in one compiled call
-        st, a, val = _golden_dip_kernel(*args, np.ascontiguousarray(seg.coeffs, dtype=float),
-                                        float(seg.a_max), float(xtol))
-        if st != _OK:
-            raise _probe_error(problem, st)
-        return float(a), float(val)
+        _, val, a = _probe(problem, args, _GOLDEN, np.ascontiguousarray(seg.coeffs, dtype=float),
+                           hi=seg.a_max, xtol=xtol)
+        return a, val
     ref = normalized_logdet(problem, seg(0.0), seg.derivative(0.0))
     f = lambda a: normalized_logdet(problem, seg(a), seg.derivative(a), ref)  # noqa: E731
     grid = np.linspace(0.0, seg.a_max, 9)
