@@ -163,6 +163,13 @@ def _probes() -> list:
         ("bifurcation_tangents at a kernel-6 point (1920 starts)", lambda: bif.bifurcation_tangents(p, an), 5),
     ]
     out = []
+    if hasattr(bif, "_abe_multistart"):  # (the compiled multistart reports its work)
+        B = bif._abe_matrices(p, an.U, an.kernel, an.left_kernel)
+        X = np.random.default_rng(0).standard_normal((60 * 2 ** (B.shape[1] - 1), B.shape[1]))
+        lines, (conv, stalled, steps) = bif._abe_multistart(B, X)
+        out.append([f"ABE multistart at the kernel-6 point: {X.shape[0]} starts, {conv} converged, "
+                    f"{stalled} stalled, {steps} Newton steps (60 per start before), {len(lines)} lines",
+                    None])
     for label, f, n in calls:
         f()
         best = float("inf")
@@ -348,13 +355,15 @@ def probe_table(probes, sides) -> str:
             + (" | ratio |" if len(sides) == 2 else " |"))
     sep = "|---|" + "---|" * len(sides) + ("---|" if len(sides) == 2 else "")
     body = []
-    for i, (label, _) in enumerate(probes[sides[-1]]):
-        ts = [probes[s][i][1] for s in sides]
+    notes = [label for label, t in probes[sides[-1]] if t is None]
+    rows = {s: [r for r in probes[s] if r[1] is not None] for s in sides}
+    for i, (label, _) in enumerate(rows[sides[-1]]):
+        ts = [rows[s][i][1] for s in sides]
         row = f"| {label} | " + " | ".join(f"{1e6 * t:.1f}" for t in ts) + " |"
         if len(sides) == 2:
             row += f" {ts[0] / ts[1]:.1f} |"
         body.append(row)
-    return "\n".join([head, sep, *body])
+    return "\n".join([head, sep, *body] + ([""] + [f"{sides[-1]}: {n}." for n in notes] if notes else []))
 
 
 def profile_tables(profiles, sides) -> str:
