@@ -73,14 +73,14 @@ def _lu_sign_logdet(LU, piv):
 
 
 @njit
-def _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, a, U, t, r, J, A, piv):
+def _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, a, poly, U, t, r, J, A, piv):
     """``(status, sign, log|det|)`` of the bordered matrix ``[J(U); t^T]``; with
-    ``a >= 0``, ``U = U(a)`` and ``t = U'(a)`` of the segment polynomial ``coeffs``
+    ``poly``, ``U = U(a)`` and ``t = U'(a)`` of the segment polynomial ``coeffs``
     first (Horner's rule, as :meth:`Segment.__call__` and :meth:`Segment.derivative`),
     else ``U`` and ``t`` as given."""
     m = U.shape[0]
     n = m - 1
-    if a >= 0.0:
+    if poly:
         K_ = coeffs.shape[0] - 1
         for j in range(m):
             U[j] = 0.0
@@ -139,17 +139,17 @@ def _probe_kernel(mode, T, G, ops, ia, ib, ic, pc, out, coeffs, P, lo, hi, s_lo,
         for j in range(m):
             U[j] = P[0, j]
             t[j] = P[1, j]
-        st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, -1.0, U, t, r, J, A, piv)
+        st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, 0.0, False, U, t, r, J, A, piv)
         return st, sg, g, 0.0
     if mode == _ON_SEGMENT:
-        st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, lo, U, t, r, J, A, piv)
+        st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, lo, True, U, t, r, J, A, piv)
         return st, sg, g, lo
     if mode == _BISECT:
         for _ in range(200):
             if hi - lo <= xtol:
                 break
             mid = 0.5 * (lo + hi)
-            st, sm, _g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, mid, U, t, r, J, A, piv)
+            st, sm, _g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, mid, True, U, t, r, J, A, piv)
             if st != _OK:
                 return st, 0, math.nan, mid
             if sm == 0:
@@ -160,7 +160,7 @@ def _probe_kernel(mode, T, G, ops, ia, ib, ic, pc, out, coeffs, P, lo, hi, s_lo,
                 hi = mid
         return _OK, 0, math.nan, 0.5 * (lo + hi)
     # _GOLDEN: f(a) = log|det| at a - log|det| at 0 (-inf where exactly singular)
-    st, sg, ref = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, 0.0, U, t, r, J, A, piv)
+    st, sg, ref = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, 0.0, True, U, t, r, J, A, piv)
     if st != _OK:
         return st, 0, math.nan, 0.0
     if sg == 0:
@@ -171,7 +171,7 @@ def _probe_kernel(mode, T, G, ops, ia, ib, ic, pc, out, coeffs, P, lo, hi, s_lo,
     j = 0
     for q in range(9):
         x = a_max if q == 8 else q * step  # (as np.linspace(0, a_max, 9))
-        st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x, U, t, r, J, A, piv)
+        st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x, True, U, t, r, J, A, piv)
         if st != _OK:
             return st, 0, math.nan, x
         vals[q] = -math.inf if sg == 0 else g - ref
@@ -182,11 +182,11 @@ def _probe_kernel(mode, T, G, ops, ia, ib, ic, pc, out, coeffs, P, lo, hi, s_lo,
     gr = (math.sqrt(5.0) - 1.0) / 2.0
     x1 = hi - gr * (hi - lo)
     x2 = lo + gr * (hi - lo)
-    st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x1, U, t, r, J, A, piv)
+    st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x1, True, U, t, r, J, A, piv)
     if st != _OK:
         return st, 0, math.nan, x1
     f1 = -math.inf if sg == 0 else g - ref
-    st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x2, U, t, r, J, A, piv)
+    st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x2, True, U, t, r, J, A, piv)
     if st != _OK:
         return st, 0, math.nan, x2
     f2 = -math.inf if sg == 0 else g - ref
@@ -196,7 +196,7 @@ def _probe_kernel(mode, T, G, ops, ia, ib, ic, pc, out, coeffs, P, lo, hi, s_lo,
             x2 = x1
             f2 = f1
             x1 = hi - gr * (hi - lo)
-            st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x1, U, t, r, J, A, piv)
+            st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x1, True, U, t, r, J, A, piv)
             if st != _OK:
                 return st, 0, math.nan, x1
             f1 = -math.inf if sg == 0 else g - ref
@@ -205,7 +205,7 @@ def _probe_kernel(mode, T, G, ops, ia, ib, ic, pc, out, coeffs, P, lo, hi, s_lo,
             x1 = x2
             f1 = f2
             x2 = lo + gr * (hi - lo)
-            st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x2, U, t, r, J, A, piv)
+            st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x2, True, U, t, r, J, A, piv)
             if st != _OK:
                 return st, 0, math.nan, x2
             f2 = -math.inf if sg == 0 else g - ref

@@ -5,8 +5,9 @@ start when it converges or stalls; these tests check that it still finds every
 tangent line, against enumerations that do not use it: the leg modes of the 3-US
 at its planar configurations (Appendix B closed forms), products of linear forms
 (every choice of one factor per equation is a line), and the closed form of the
-code for ``d = 2``. The compiled determinant probes and series indicator are
-compared with numpy/LAPACK evaluations of the same formulas.
+code for ``d = 2``, and the numpy multistart it replaces. The compiled determinant
+probes and the rewritten series indicator are compared with numpy/LAPACK evaluations of
+the same formulas.
 """
 
 import itertools
