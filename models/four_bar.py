@@ -111,6 +111,8 @@ class FourBar(Mechanism):
         The crank angle, prescribed by :func:`crank_path`.
     actuation_groups : ``(("t4",),)``
         The rocker is the one drivable joint of ``u`` (see the module notes).
+    paths : ``{"input": crank_path}``
+        The paths the mechanism is driven along (the command line's ``--path``).
 
     Examples
     --------
@@ -126,6 +128,7 @@ class FourBar(Mechanism):
     output_names = ("t2",)
     param_names = ("a", "b", "c", "d")
     actuation_groups = (("t4",),)
+    paths = {"input": crank_path}
 
     def __init__(self, a: float = 2.0, b: float = 7.0, c: float = 9.0, d: float = 6.0):
         for name, v in zip(self.param_names, (a, b, c, d)):

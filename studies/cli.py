@@ -38,6 +38,9 @@ __all__ = ["main", "build_parser", "version"]
 
 PROG = "flexkin"
 
+# The 3-US's path table, kept for callers of this module: the command line itself takes
+# the paths of the model (``studies.registry.ModelSpec.path_specs``: the 3-US's
+# ``CYLINDRICAL_PATHS``, the four-bar's ``input``, a user class's ``paths``).
 # path kind -> continuation parameter, its default start and range, fixed coordinates
 # (None: required), in the units of models.paths (radians for phi)
 PATHS = {
@@ -55,6 +58,9 @@ paths (the centroid G in cylindrical coordinates (rho, phi, z)):
   vertical  lam = z    fixed --rho (0), --phi (0)      default --lam0 5, --lam=0:20
   circle    lam = phi  fixed --rho, --z (required)     default --lam0 0, --lam=0:360deg
   radial    lam = rho  fixed --phi (0), --z (required) default --lam0 0, --lam=0:20
+four-bar: --path input, lam = the crank angle t2 (periodic), default --lam0 0.
+a user model FILE.py:ClassName: the paths of its class attribute `paths` (fixed
+parameters: --path-param NAME=VALUE), see studies.registry.
 
 units: z, rho and the 3-US's R are lengths (any unit, the same for all); phi,
 alpha and the joint angles are in radians, or in degrees with a 'deg' suffix.
@@ -379,9 +385,16 @@ def add_path_options(p, branch_word: str, lam_defaults: str) -> None:
                    help="model parameter, repeatable; angles in rad, or deg with a 'deg' "
                         "suffix (3-US: R, a length, default 10; alpha, an angle, default "
                         "90deg; e.g. --param R=10 --param alpha=60deg)")
-    p.add_argument("--path", choices=sorted(PATHS), default="vertical",
-                   help="end-effector path of the centroid G, in cylindrical coordinates "
-                        "(rho, phi, z) (default: %(default)s; see 'paths' below)")
+    p.add_argument("--path", metavar="PATH", default=None,
+                   help="path of the model (default: its first path). 3-US: vertical, "
+                        "circle or radial, paths of the centroid G in cylindrical coordinates "
+                        "(rho, phi, z), see 'paths' below; four-bar: input (lam = the crank "
+                        "angle t2); a user model: the keys of its class attribute `paths`")
+    p.add_argument("--path-param", metavar="NAME=VALUE", action="append", default=[],
+                   dest="path_param",
+                   help="fixed parameter of the path, repeatable (the keyword arguments of a "
+                        "model's path constructor; --rho, --phi, --z are the same for those "
+                        "names) (default: none; the constructor's own defaults)")
     p.add_argument("--rho", metavar="RHO",
                    help="fixed radius of the path, a length >= 0 (default: 0 on the vertical "
                         "path; required on the circle)")
@@ -474,19 +487,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # --- trace ---------------------------------------------------------------------------
-def _default_range(mechanism, path, trace_range, diagram_range=None):
-    """The default window of the path parameter: the mechanism's own
-    (:meth:`models.Mechanism.default_lam_range`, scaled with it; for ``trace``
-    from the table's lower end upwards), else the path table's."""
-    fallback = trace_range if diagram_range is None else diagram_range
-    rng = mechanism.default_lam_range(path) if hasattr(mechanism, "default_lam_range") else None
-    if rng is None or path.lam_period is not None:
-        return fallback
-    if diagram_range is None:
-        rng = (max(rng[0], trace_range[0]), rng[1])
-    return rng
-
-
 def _setup(args):
     """Model, path, start value and options from the parsed arguments, validated
     (UsageError if bad); nothing is computed here.
@@ -496,46 +496,86 @@ def _setup(args):
     spec, mechanism, path, lam0, options
     """
     from ..continuation import ANMOptions
-    from ..models import circle, radial, vertical
+    from ..models import Path
 
-    from .registry import MODELS
+    from .registry import ModelLoadError, resolve_model
 
     name = args.model
-    if name not in MODELS:
-        raise UsageError(f"unknown model {name!r} (known models: {', '.join(MODELS)})")
-    spec = MODELS[name]
+    try:
+        spec = resolve_model(name)
+    except ModelLoadError as e:
+        raise UsageError(str(e)) from None
     params = dict(parse_param(p, spec, name) for p in args.param)
     try:
         mechanism = spec.cls(**params)
-    except ValueError as e:
+    except (ValueError, TypeError) as e:
         raise UsageError(f"invalid parameter for model {name}: {e}") from None
 
-    info = PATHS[args.path]
-    lam_name = info["lam"]
+    paths = spec.path_specs()
+    if not paths:
+        raise UsageError(f"model {name} declares no paths")
+    path_name = next(iter(paths)) if args.path is None else args.path
+    if path_name not in paths:
+        raise UsageError(f"argument --path: invalid choice: {path_name!r} for model {name} "
+                         f"(choose from {', '.join(repr(k) for k in paths)})")
+    args.path = path_name
+    pspec = paths[path_name]
     given = {"rho": args.rho, "phi": args.phi, "z": args.z}
-    if given[lam_name] is not None:
-        raise UsageError(f"--{lam_name} is the continuation parameter of --path {args.path}; "
+    for text in getattr(args, "path_param", None) or []:
+        key, sep, value = str(text).partition("=")
+        key = key.strip()
+        if not sep or not key or not value.strip():
+            raise UsageError(f"malformed --path-param {text!r}: expected NAME=VALUE")
+        if key not in pspec.fixed:
+            raise UsageError(f"unknown --path-param {key!r} for --path {path_name} of model "
+                             f"{name} (its parameters: {', '.join(pspec.fixed) or 'none'})")
+        given[key] = value
+    lam_name = pspec.lam
+    if lam_name is not None and given.get(lam_name) is not None:
+        raise UsageError(f"--{lam_name} is the continuation parameter of --path {path_name}; "
                          f"use --lam0 and --lam instead")
+    for coord in ("rho", "phi", "z"):
+        if given[coord] is not None and coord not in pspec.fixed:
+            raise UsageError(f"--{coord} is not a parameter of --path {path_name} of model "
+                             f"{name} (its parameters: {', '.join(pspec.fixed) or 'none'})")
     fixed = {}
-    for coord, default in info["fixed"].items():
-        if given[coord] is None:
+    for coord, default in pspec.fixed.items():
+        if given.get(coord) is None:
             if default is None:
-                raise UsageError(f"--path {args.path} needs --{coord}")
+                how = f"--{coord}" if coord in ("rho", "phi", "z") else \
+                    f"--path-param {coord}=VALUE"
+                raise UsageError(f"--path {path_name} needs {how}")
             fixed[coord] = default
         else:
-            fixed[coord] = parse_number(given[coord], f"--{coord}", angle=coord in ANGLE_COORDS)
-    maker = {"vertical": vertical, "circle": circle, "radial": radial}[args.path]
+            fixed[coord] = parse_number(given[coord], f"--{coord}", angle=coord in ANGLE_COORDS
+                                        or coord in pspec.angle_fixed)
     try:
-        path = maker(**fixed)
+        path = pspec.make(**fixed)
     except ValueError as e:
         raise UsageError(f"invalid path: {e}") from None
+    if not isinstance(path, Path):
+        raise UsageError(f"path {path_name!r} of model {name} must be built as a "
+                         f"flexkin.models.Path, got {type(path).__name__}")
 
-    lam_angle = lam_name in ANGLE_COORDS
-    lam0 = info["lam0"] if args.lam0 is None else parse_number(args.lam0, "--lam0",
-                                                               angle=lam_angle)
-    lam_range = _default_range(mechanism, path, info["range"], getattr(
-        args, "diagram_range", None)) if args.lam_range is None else parse_range(
-        args.lam_range, "--lam", angle=lam_angle)
+    lam_angle = pspec.is_angle(path)
+    args.lam_angle = lam_angle
+    if args.lam_range is None:
+        lam_range = pspec.default_window(mechanism, path,
+                                         diagram=bool(getattr(args, "diagram_window", False)))
+        if lam_range is None:
+            raise UsageError(f"--lam LO:HI is required for --path {path_name} of model {name} "
+                             f"(no default window: the path is not periodic and the model "
+                             f"gives no lam_bounds)")
+        lam_range = tuple(float(v) for v in lam_range)
+    else:
+        lam_range = parse_range(args.lam_range, "--lam", angle=lam_angle)
+    if args.lam0 is not None:
+        lam0 = parse_number(args.lam0, "--lam0", angle=lam_angle)
+    elif pspec.lam0 is not None:
+        lam0 = float(pspec.lam0)
+    else:
+        lam0 = 0.0 if lam_range[0] <= 0.0 <= lam_range[1] else \
+            0.5 * (lam_range[0] + lam_range[1])
     if not lam_range[0] <= lam0 <= lam_range[1]:
         raise UsageError(f"--lam0 {lam0:g} is outside the range --lam="
                          f"{lam_range[0]:g}:{lam_range[1]:g}")

@@ -53,6 +53,9 @@ paths (the centroid G in cylindrical coordinates (rho, phi, z)):
   vertical  lam = z    fixed --rho (0), --phi (0)      default --lam0 5, --lam=-20:20
   circle    lam = phi  fixed --rho, --z (required)     default --lam0 30deg, --lam=-720deg:720deg
   radial    lam = rho  fixed --phi (0), --z (required) default --lam0 0, --lam=-20:20
+four-bar: --path input, lam = the crank angle t2 (periodic), default --lam0 0.
+a user model FILE.py:ClassName: the paths of its class attribute `paths` (fixed
+parameters: --path-param NAME=VALUE), see studies.registry.
 
 units: z, rho and the 3-US's R are lengths (any unit, the same for all); phi,
 alpha and the joint angles are in radians, or in degrees with a 'deg' suffix.
@@ -146,14 +149,15 @@ def _diagram_setup(args):
     spec, mechanism, path, lam0, options
     """
     a = argparse.Namespace(**vars(args))
-    if a.lam_range is None:  # the model's default window, else this table's (in _setup)
-        a.diagram_range = _cli.parse_range(DIAGRAM_RANGES[a.path], "--lam",
-                                           angle=PATHS[a.path]["lam"] in ANGLE_COORDS)
+    # the diagram's default window (both sides of the start): the model's, else its path's
+    # (studies.registry.PathSpec.diagram_range; the 3-US's are DIAGRAM_RANGES)
+    a.diagram_window = True
     if a.lam0 is None and a.path == "circle":
         a.lam0 = "30deg"  # not one of the crossings phi = k pi / 3 of the self-motion circle
     args.max_branches = parse_int(args.max_branches, "--max-branches", lo=1)
     result = _setup(a)
     args.samples = a.samples
+    args.path, args.lam_angle = a.path, a.lam_angle
     return result
 
 
@@ -293,7 +297,7 @@ def cmd_diagram(args, argv) -> int:
             except OSError as e:
                 raise ComputationError(f"cannot write the figures into {str(out)!r}: "
                                        f"{e.strerror or e}") from None
-        files += [written["diagram"], written["poses"]]
+        files += [f for f in (written["diagram"], written["poses"]) if f is not None]
         labels = written["labels"]
     with timings.phase("write"):
         # the timings of this run, up to the JSON file itself
@@ -315,7 +319,7 @@ def cmd_diagram(args, argv) -> int:
     n_by_kind = {}
     for b in dg.branches:
         n_by_kind[b.kind] = n_by_kind.get(b.kind, 0) + 1
-    unit = " rad" if lam_name in ANGLE_COORDS else ""
+    unit = " rad" if getattr(args, "lam_angle", lam_name in ANGLE_COORDS) else ""
     print(f"{PROG} {version()}: {problem.name}")
     print(f"start     {lam_name} = {lam0:.6g}{unit} ({start}), range {lam_name} in "
           f"[{lo:g}, {hi:g}]")

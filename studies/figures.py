@@ -1375,7 +1375,8 @@ def diagram_figure(diagram, mechanism, path, out_dir, labels="auto", *, dpi=130,
     -------
     dict
         ``{"diagram": path, "poses": path, "labels": {label: U}, "figure": Figure,
-        "poses_figure": Figure}`` (the two figures, 7 in wide, as saved).
+        "poses_figure": Figure}`` (the two figures, 7 in wide, as saved); ``poses``
+        and ``poses_figure`` are None for a mechanism without ``pose(u)``.
     """
     from matplotlib.figure import Figure
 
@@ -1399,6 +1400,9 @@ def diagram_figure(diagram, mechanism, path, out_dir, labels="auto", *, dpi=130,
         start = diagram.points_of_kind("start")
         states = [start[0].U] if start else [np.zeros(len(diagram.names))]
         names = ["start"]
+    if not hasattr(mechanism, "pose"):  # a model without drawing (four-bar, user models)
+        return {"diagram": diagram_png, "poses": None, "labels": resolved,
+                "figure": ax.figure, "poses_figure": None}
     lam_period = float(np.asarray(diagram.periods, float)[-1]) if len(diagram.periods) else 0.0
     pfig = plot_poses(mechanism, states, names, lam_name=diagram.names[-1],
                       lam_degrees=abs(lam_period - 2 * math.pi) < 1e-12,

@@ -139,7 +139,7 @@ def cmd_metrics(args, argv) -> int:
     spec, mechanism, path, lam0, options = _dcli._diagram_setup(args)
     problem = mechanism.problem(path)
     lam_name = problem.lam_name
-    lam_angle = lam_name in cli.ANGLE_COORDS
+    lam_angle = bool(getattr(args, "lam_angle", lam_name in cli.ANGLE_COORDS))
     work = lam0 if args.work is None else cli.parse_number(args.work, "--work", angle=lam_angle)
     stroke = None if args.stroke is None else cli.parse_range(args.stroke, "--stroke",
                                                               angle=lam_angle)
