@@ -6,12 +6,12 @@ continuation problem, ``mechanism.problem(path)``.
 """
 
 from .base import Mechanism, check_real, format_params
-from .four_bar import CrankPath, FourBar, crank_path
+from .four_bar import CrankPath, FourBar, OutputPath, crank_path
 from .paths import Path, circle, radial, vertical
 from .three_us import Pose, ThreeUS, screw_motion_branches, screw_motion_state
 
 __all__ = [
-    "CrankPath", "FourBar", "Mechanism", "Path", "Pose", "ThreeUS", "check_real", "circle",
+    "CrankPath", "FourBar", "Mechanism", "OutputPath", "Path", "Pose", "ThreeUS", "check_real", "circle",
     "crank_path", "format_params", "radial",
     "screw_motion_branches", "screw_motion_state", "vertical",
 ]

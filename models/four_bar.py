@@ -41,7 +41,7 @@ from .base import Mechanism, check_real
 from .paths import Path
 from ..errors import InputError
 
-__all__ = ["FourBar", "CrankPath", "crank_path"]
+__all__ = ["FourBar", "CrankPath", "OutputPath", "crank_path"]
 
 
 @dataclass(frozen=True)
@@ -53,12 +53,40 @@ class _Crank:
 
 
 @dataclass(frozen=True)
-class CrankPath(Path):
-    """A path prescribing one output coordinate (the four-bar's crank angle).
+class OutputPath(Path):
+    """A path prescribing any number of output coordinates ``func(lam) -> (X1, ..., Xm)``.
 
     :class:`models.Path` prescribes three coordinates ``(x, y, z)``; this
-    subclass prescribes ``func(lam)``, a 1-tuple, for mechanisms whose
-    ``output_names`` has one entry. Build it with :func:`crank_path`.
+    subclass prescribes as many as the mechanism's ``output_names`` has (a
+    planar arm: ``(x, y)``; the four-bar: its crank angle, :class:`CrankPath`).
+    Build one with :meth:`Path.from_function`, e.g.
+    ``OutputPath.from_function(lambda lam: (lam, 0.5), name="line", lam_name="x")``.
+    """
+
+    def point(self, lam):
+        """Prescribed output coordinates at ``lam`` (float, series or tracer), a tuple."""
+        try:
+            X = tuple(self.func(lam))
+        except TypeError:
+            raise InputError(f"path {self.label!r}: `func(lam)` must return a sequence of "
+                             f"coordinates") from None
+        if not X:
+            raise InputError(f"path {self.label!r}: `func(lam)` returned no coordinate")
+        return X
+
+    __call__ = point
+
+    def sample(self, lam) -> np.ndarray:
+        """The path at float parameter values: shape ``(m, len(point))``."""
+        lam = np.asarray(lam, dtype=float)
+        return np.stack(np.broadcast_arrays(*self.point(lam)), axis=-1).astype(float)
+
+
+@dataclass(frozen=True)
+class CrankPath(OutputPath):
+    """A path prescribing one output coordinate (the four-bar's crank angle).
+
+    Build it with :func:`crank_path`.
     """
 
     def point(self, lam):
@@ -70,11 +98,6 @@ class CrankPath(Path):
         return X
 
     __call__ = point
-
-    def sample(self, lam) -> np.ndarray:
-        """The path at float parameter values: shape ``(m, 1)``."""
-        lam = np.asarray(lam, dtype=float)
-        return np.stack(np.broadcast_arrays(*self.point(lam)), axis=-1).astype(float)
 
     def describe(self) -> str:
         return f"{self.label}: crank angle t2 = lam (periodic, period 2 pi)"

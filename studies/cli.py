@@ -455,7 +455,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "degrees with a 'deg' suffix, e.g. alpha=90deg.",
         epilog=TRACE_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     t.add_argument("model", metavar="MODEL", nargs="?", default="three-us",
-                   help=f"model name (default: %(default)s; {models_help})")
+                   help=f"model name, or a user model FILE.py:ClassName (a flexkin.models."
+                        f"Mechanism subclass declaring its paths) (default: %(default)s; "
+                        f"{models_help})")
     add_path_options(t, branch_word="the branch stops",
                      lam_defaults="per path, see 'paths' below)")
     t.add_argument("--direction", type=int, choices=(1, -1), default=1,

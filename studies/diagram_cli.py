@@ -99,7 +99,9 @@ def add_diagram_parser(sub) -> argparse.ArgumentParser:
                     "or in degrees with a 'deg' suffix, e.g. alpha=90deg.",
         epilog=DIAGRAM_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     d.add_argument("model", metavar="MODEL", nargs="?", default="three-us",
-                   help=f"model name (default: %(default)s; {models_help})")
+                   help=f"model name, or a user model FILE.py:ClassName (a flexkin.models."
+                        f"Mechanism subclass declaring its paths) (default: %(default)s; "
+                        f"{models_help})")
     add_path_options(d, branch_word="branches stop",
                      lam_defaults="per path, see 'paths' below)")
     add_engine_options(d, max_steps_help="maximum number of steps per branch, an integer >= 1 "

@@ -65,7 +65,9 @@ def add_metrics_parser(sub) -> argparse.ArgumentParser:
                     "and DIR/metrics.png.",
         epilog=METRICS_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     d.add_argument("model", metavar="MODEL", nargs="?", default="three-us",
-                   help=f"model name (default: %(default)s; {models_help})")
+                   help=f"model name, or a user model FILE.py:ClassName (a flexkin.models."
+                        f"Mechanism subclass declaring its paths) (default: %(default)s; "
+                        f"{models_help})")
     _dcli.add_path_options(d, branch_word="branches stop",
                            lam_defaults="per path, see 'paths' in flexkin diagram --help)")
     _dcli.add_engine_options(d, max_steps_help="maximum number of steps per branch "

@@ -28,7 +28,11 @@ the file must contain:
   :meth:`Path.from_function`), its keyword arguments the fixed parameters of
   the path (given on the command line as ``--path-param NAME=VALUE``, or
   ``--rho``/``--phi``/``--z``; a keyword without a default is required);
-  the first path is the default ``--path``;
+  the first path is the default ``--path``. A :class:`Path` prescribes three
+  coordinates ``(x, y, z)`` (the default ``output_names``); for another number of
+  output coordinates (their number is the mechanism's degrees of freedom along
+  the path, ``m`` of the actuation choices) declare ``output_names`` and build the
+  path as an :class:`flexkin.models.OutputPath`;
 * optionally ``start(self, path, lam0) -> u0`` (a start guess; without it the
   command line needs ``--guess``), ``lam_bounds(self, path)`` or a periodic
   path (``lam_period``) for the default ``--lam`` window (without either the
@@ -38,11 +42,11 @@ the file must contain:
 Example (a planar two-link arm whose tip follows a horizontal line)::
 
     import numpy as np
-    from flexkin.models import Mechanism, Path
+    from flexkin.models import Mechanism, OutputPath
 
-    def line(y=1.0):
-        return Path.from_function(lambda lam: (lam, y + 0.0 * lam), name="line",
-                                  lam_name="x", params={"y": y})
+    def line(y=1.0):  # the horizontal line through (0, y), lam = x
+        return OutputPath.from_function(lambda lam: (lam, y), name="line",
+                                        lam_name="x", params={"y": y})
 
     class TwoLink(Mechanism):
         joint_names = ("q1", "q2")
