@@ -8,6 +8,7 @@ maps, flexure sizing and the optimisation objective. Built on :mod:`models` and
 
 from .actuation import Actuation, actuation_choices, actuation_groups, make_actuation
 from .metrics import Metrics, evaluate, markdown_table
+from .ranges import RangeFactor, gyrations, range_factor
 from .singularities import (ConstraintJacobians, SingularPoint, actuated_turning_points,
                             amplification, amplification_exponent, find_singularities,
                             one_sided_slopes)
@@ -16,4 +17,5 @@ __all__ = [
     "Actuation", "ConstraintJacobians", "Metrics", "SingularPoint", "actuated_turning_points",
     "actuation_choices", "actuation_groups", "amplification", "amplification_exponent",
     "evaluate", "find_singularities", "make_actuation", "markdown_table", "one_sided_slopes",
+    "RangeFactor", "gyrations", "range_factor",
 ]

@@ -83,7 +83,17 @@ class Metrics:
     singular_points : list of design.singularities.SingularPoint
         Everything located (parallel, serial, turning points).
     meta : dict
-        Mechanism, path, actuation choices, working point, stroke, criterion.
+        Mechanism, path, actuation choices, working point, stroke, criterion;
+        on a periodic path also ``range_factor``
+        (:meth:`design.ranges.RangeFactor.as_dict`, or ``None``).
+    gyrations : pandas.DataFrame or None
+        On a periodic path, :func:`design.ranges.gyrations`: one row per closed
+        curve followed once round the path, its joint ranges of motion and their
+        total (``None`` on a non-periodic path).
+    range_factor : design.ranges.RangeFactor or None
+        The factor between the total ranges of the gyration with the most
+        constant joints and the one with none (Section 4.3's "factor two";
+        ``None`` if there are not both).
     """
 
     points: object
@@ -92,22 +102,34 @@ class Metrics:
     ranges: object = None
     singular_points: list = field(default_factory=list)
     meta: dict = field(default_factory=dict)
+    gyrations: object = None
+    range_factor: object = None
+
+    def _tables(self):
+        names = ["points", "slopes", "actuation", "ranges"]
+        return names + (["gyrations"] if self.gyrations is not None else [])
 
     def to_dict(self) -> dict:
         """JSON-ready: the three tables as lists of records, and the meta data."""
         def records(df):
             return [{k: _json_value(v) for k, v in row.items()} for row in df.to_dict("records")]
-        return {"format": "flexkin-metrics/1", "meta": _json_value(self.meta),
-                "points": records(self.points), "slopes": records(self.slopes),
-                "actuation": records(self.actuation), "ranges": records(self.ranges)}
+        d = {"format": "flexkin-metrics/1", "meta": _json_value(self.meta),
+             "points": records(self.points), "slopes": records(self.slopes),
+             "actuation": records(self.actuation), "ranges": records(self.ranges)}
+        if self.gyrations is not None:
+            d["gyrations"] = records(self.gyrations)
+            d["range_factor"] = _json_value(self.range_factor.as_dict()) \
+                if self.range_factor is not None else None
+        return d
 
     def save(self, out) -> list:
-        """Write ``points``, ``slopes``, ``actuation``, ``ranges`` as ``.csv`` and ``.md`` and all as
-        ``metrics.json`` in the directory ``out`` (created); returns the files."""
+        """Write ``points``, ``slopes``, ``actuation``, ``ranges`` (and ``gyrations`` on a
+        periodic path) as ``.csv`` and ``.md`` and all as ``metrics.json`` in the
+        directory ``out`` (created); returns the files."""
         out = FsPath(out)
         out.mkdir(parents=True, exist_ok=True)
         files = []
-        for name in ("points", "slopes", "actuation", "ranges"):
+        for name in self._tables():
             df = getattr(self, name)
             f = out / f"{name}.csv"
             df.to_csv(f, index=False)
@@ -617,7 +639,13 @@ def evaluate(diagram, mechanism, path, *, actuation="all", work=None, stroke=Non
             "criterion": criterion if isinstance(criterion, str) else
             getattr(criterion, "__name__", "user function"),
             "amplification": "|dlam/ds| / max over actuated joints |dtheta/ds|"}
-    return Metrics(points, slopes, table, _ranges(diagram, names), sing + tps, meta)
+    gyr = rf = None
+    if diagram.lam_period is not None:
+        from .ranges import gyrations, range_factor
+        gyr = gyrations(diagram)
+        rf = range_factor(diagram, mechanism, gyr)
+        meta["range_factor"] = rf.as_dict() if rf is not None else None
+    return Metrics(points, slopes, table, _ranges(diagram, names), sing + tps, meta, gyr, rf)
 
 
 def _exact_ranges(b, s_end, n_joints):

@@ -9,6 +9,10 @@ and writes
 * ``DIR/actuation.csv``, ``DIR/actuation.md`` -- amplification, stroke, actuator
   range and rank per actuation choice and branch at the working point;
 * ``DIR/ranges.csv``, ``DIR/ranges.md`` -- branch lengths and joint ranges of motion;
+* ``DIR/gyrations.csv``, ``DIR/gyrations.md`` -- on a periodic path: the joint
+  ranges over one turn of each closed curve, and (printed, and in
+  ``metrics.json`` as ``range_factor``) the factor between the total ranges of
+  the gyration with the most constant joints and the one with none (Section 4.3);
 * ``DIR/metrics.json`` -- all of it, with the command line;
 * ``DIR/metrics.png`` -- the diagram of the actuated joints of the first
   choice, its parallel singularities marked.
@@ -204,6 +208,11 @@ def cmd_metrics(args, argv) -> int:
             grp["detected_by"].iloc[0] else f"{joints} removable on this path"
         print(f"self-motion {what}: {joints} constant on branches "
               f"{', '.join(grp['branch'])}")
+    if metrics.gyrations is not None:
+        print(f"gyrations {len(metrics.gyrations)} (one turn of the path each; "
+              f"DIR/gyrations.csv)")
+        if metrics.range_factor is not None:
+            print(f"ranges    {metrics.range_factor.summary()}")
     best = metrics.actuation[metrics.actuation["rank"] == 1]
     for _, r in best.iterrows():
         print(f"best      branch {r['branch']} at {lam_name} = {r['working_lam']:.6g}: "
