@@ -56,6 +56,7 @@ import numpy as np
 from ..continuation import Diagram
 from ..errors import InputError, InputTypeError, NumericalError
 from .actuation import actuation_choices, actuation_groups
+from .ranges import branch_ends, minmax
 from .singularities import (ConstraintJacobians, _connector_length, _derivative,
                             actuated_turning_points, amplification_exponent,
                             find_singularities)
@@ -243,16 +244,13 @@ def _slope_rows(diagram, where, kind, lam, names):
 
 
 def _ends_at(diagram, U, tol=1e-7):
-    """(branch id, s) of every branch end lying on U."""
-    out = []
-    for b in diagram.branches:
-        if not b.branch.segments:
-            continue
-        L = b.branch.length
-        for s in (0.0, L):
-            if np.max(np.abs(diagram.wrap(b.states(s) - U))) <= tol:
-                out.append((b.id, s))
-    return out
+    """(branch id, s) of every branch end lying on U (the ends tabulated once per diagram,
+    :func:`design.ranges.branch_ends`)."""
+    ids, ss, EU, _ = branch_ends(diagram)
+    if not len(ids):
+        return []
+    hit = np.max(np.abs(diagram.wrap(EU - np.asarray(U, float))), axis=1) <= tol
+    return [(int(i), float(s)) for i, s in zip(ids[hit], ss[hit])]
 
 
 def _point_exponent(diagram, p, joints, cache):
@@ -648,21 +646,11 @@ def evaluate(diagram, mechanism, path, *, actuation="all", work=None, stroke=Non
     return Metrics(points, slopes, table, _ranges(diagram, names), sing + tps, meta, gyr, rf)
 
 
-def _exact_ranges(b, s_end, n_joints):
+def _exact_ranges(diagram, b, s_end, n_joints):
     """max - min of every joint on ``[0, s_end]`` of a branch: samples plus the joint's
-    extrema (sign changes of ``dU_j/ds`` on the segment polynomials, by Brent's method)."""
-    from scipy.optimize import brentq
-    S = _branch_samples_all(b)
-    S = np.unique(np.append(S[S <= s_end], s_end))
-    U = b.states(S)
-    D = _derivative(b, S)
-    lo, hi = U.min(axis=0), U.max(axis=0)
-    for j in range(n_joints):
-        for i in np.flatnonzero(D[:-1, j] * D[1:, j] < 0):
-            x = brentq(lambda t: float(_derivative(b, np.array([t]))[0, j]), S[i], S[i + 1],
-                       xtol=1e-15)
-            v = float(b.states(x)[j])
-            lo[j], hi[j] = min(lo[j], v), max(hi[j], v)
+    extrema (sign changes of ``dU_j/ds`` on the segment polynomials, by Brent's method;
+    :func:`design.ranges.minmax`, shared with the gyrations)."""
+    lo, hi = minmax(diagram, b, 0.0, s_end)
     return (hi - lo)[:n_joints]
 
 
@@ -692,7 +680,7 @@ def _ranges(diagram, names, n=2001):
                 s = np.linspace(0.0, s_end, n)
         r = {"branch": int(b.id), "kind": b.kind, "length": float(b.branch.length),
              "lam_lo": float(lam.min()), "lam_hi": float(lam.max()), "window": window}
-        rng = _exact_ranges(b, float(s[-1]), len(names))
+        rng = _exact_ranges(diagram, b, float(s[-1]), len(names))
         r.update({nm: float(v) for nm, v in zip(names, rng)})
         r["total"] = float(np.sum(rng))
         rows.append(r)

@@ -28,6 +28,7 @@ range ``4 arctan(L2/L1)`` (``pi`` at ``alpha = pi/2``), and ``t2i`` over
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,6 +40,42 @@ from .singularities import _derivative
 __all__ = ["gyrations", "range_factor", "RangeFactor"]
 
 
+_CACHES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def diagram_cache(diagram) -> dict:
+    """A dict of derived quantities of ``diagram`` shared by the design functions (branch
+    ends, joint extrema), dropped with the diagram and renewed when its branches change."""
+    key = tuple((b.id, len(b.branch.segments), float(b.branch.length))
+                for b in diagram.branches)
+    entry = _CACHES.get(diagram)
+    if entry is None or entry[0] != key:
+        entry = (key, {})
+        _CACHES[diagram] = entry
+    return entry[1]
+
+
+def branch_ends(diagram):
+    """``(ids, s, U, T)``: every end of every non-empty branch, its arc-length, its state
+    and its unit tangent ``dU/ds`` (arrays, two rows per branch), cached."""
+    cache = diagram_cache(diagram)
+    if "ends" not in cache:
+        ids, ss, Us, Ts = [], [], [], []
+        for b in diagram.branches:
+            if not b.branch.segments or not b.branch.length > 0:
+                continue
+            U, T = _ends(b)
+            ids += [b.id, b.id]
+            ss += [0.0, float(b.branch.length)]
+            Us.append(U)
+            Ts.append(T)
+        n = len(diagram.names)
+        cache["ends"] = (np.array(ids, dtype=int), np.array(ss),
+                         np.vstack(Us) if Us else np.zeros((0, n)),
+                         np.vstack(Ts) if Ts else np.zeros((0, n)))
+    return cache["ends"]
+
+
 def _ends(b):
     """States and unit tangents ``dU/ds`` at both ends of a diagram branch."""
     L = float(b.branch.length)
@@ -46,6 +83,17 @@ def _ends(b):
     T = _derivative(b, np.array([0.0, L]))
     T = T / np.linalg.norm(T, axis=1, keepdims=True)
     return U, T
+
+
+def minmax(diagram, b, s_lo, s_hi):
+    """``(lo, hi)`` of every unknown on ``[s_lo, s_hi]`` of branch ``b`` of ``diagram``
+    (see :func:`_minmax`), cached per diagram."""
+    cache = diagram_cache(diagram).setdefault("minmax", {})
+    key = (b.id, float(s_lo), float(s_hi))
+    if key not in cache:
+        cache[key] = _minmax(b, s_lo, s_hi)
+    lo, hi = cache[key]
+    return lo.copy(), hi.copy()
 
 
 def _minmax(b, s_lo, s_hi, k=12):
@@ -73,18 +121,25 @@ def _minmax(b, s_lo, s_hi, k=12):
 def _chain(diagram, start_bid, ends, tol, cos_tol):
     """The pieces ``[(bid, reversed, s_lo, s_hi, offset)]`` of the gyration through branch
     ``start_bid`` followed towards increasing ``lam``, or ``None`` if it does not close
-    after one period."""
+    after one period. ``ends`` is :func:`branch_ends`."""
     from scipy.optimize import brentq
 
     P = diagram.lam_period
     by_id = {b.id: b for b in diagram.branches}
-    U0, T0 = ends[start_bid]
+    ids, _, EU, ET = ends
+    row = {int(i): k for k, i in enumerate(ids[::2])}
+
+    def end_of(bid):
+        k = 2 * row[bid]
+        return EU[k:k + 2], ET[k:k + 2]
+
+    U0, T0 = end_of(start_bid)
     rev = T0[0, -1] < 0 if abs(T0[0, -1]) > 1e-12 else U0[1, -1] < U0[0, -1]
     pieces = []
     bid, offset, advance = start_bid, np.zeros(len(diagram.names)), 0.0
-    for _ in range(2 * len(ends) + 2):
+    for _ in range(len(ids) + 2):
         b = by_id[bid]
-        U, T = ends[bid]
+        U, T = end_of(bid)
         L = float(b.branch.length)
         a, e = (1, 0) if rev else (0, 1)  # index of the entry and exit ends
         d_lam = float(U[e, -1] - U[a, -1])
@@ -105,25 +160,17 @@ def _chain(diagram, start_bid, ends, tol, cos_tol):
             return None  # lam does not advance monotonically along this curve
         exit_U = U[e] + offset
         exit_T = T[e] * (-1.0 if rev else 1.0)
-        nxt = None
-        for cid, (V, W) in ends.items():
-            if cid == bid:
-                continue
-            for end, sign in ((0, 1.0), (1, -1.0)):
-                dU = diagram.wrap(V[end] - exit_U)
-                if np.max(np.abs(dU[:-1])) > tol or abs(dU[-1]) > tol:
-                    continue
-                if float(np.dot(sign * W[end], exit_T)) < 1.0 - cos_tol:
-                    continue
-                # the shift (whole periods) that puts the next piece's entry on exit_U
-                nxt = (cid, end == 1, exit_U - V[end] + dU)
-                break
-            if nxt is not None:
-                break
-        if nxt is None:
+        # the other branches' ends at the exit state (modulo the periods), leaving along
+        # the exit tangent: a start leaving forwards, or an end followed backwards
+        dU = diagram.wrap(EU - exit_U)
+        sign = np.where(np.arange(len(ids)) % 2 == 0, 1.0, -1.0)
+        ok = (np.max(np.abs(dU), axis=1) <= tol) & (ids != bid) & \
+            ((ET * sign[:, None]) @ exit_T >= 1.0 - cos_tol)
+        if not ok.any():
             return None
-        bid, rev, offset = nxt
-        offset = offset.copy()
+        k = int(np.flatnonzero(ok)[0])
+        # the shift (whole periods) that puts the next piece's entry on exit_U
+        bid, rev, offset = int(ids[k]), bool(k % 2), exit_U - EU[k] + dU[k]
         offset[-1] = 0.0  # lam is followed as traced, not shifted
     return None
 
@@ -168,11 +215,10 @@ def gyrations(diagram, tol: float = 1e-6, cos_tol: float = 1e-6, const_tol: floa
         raise InputError(f"gyrations need a periodic path parameter; "
                          f"{diagram.names[-1]!r} has no period")
     names = list(diagram.names[:-1])
-    ends = {b.id: _ends(b) for b in diagram.branches if b.branch.segments
-            and b.branch.length > 0}
+    ends = branch_ends(diagram)
     by_id = {b.id: b for b in diagram.branches}
     seen, rows = set(), []
-    for bid in ends:
+    for bid in (int(i) for i in ends[0][::2]):
         pieces = _chain(diagram, bid, ends, tol, cos_tol)
         if pieces is None:
             continue
@@ -183,7 +229,7 @@ def gyrations(diagram, tol: float = 1e-6, cos_tol: float = 1e-6, const_tol: floa
         lo = np.full(len(names), np.inf)
         hi = np.full(len(names), -np.inf)
         for cid, _, s_lo, s_hi, offset in pieces:
-            a, c = _minmax(by_id[cid], s_lo, s_hi)
+            a, c = minmax(diagram, by_id[cid], s_lo, s_hi)
             lo = np.minimum(lo, (a + offset)[:-1])
             hi = np.maximum(hi, (c + offset)[:-1])
         rng = hi - lo
