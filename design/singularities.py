@@ -179,13 +179,38 @@ class ConstraintJacobians:
         return J[:, : self.n], J[:, self.n:], dX[:, 0]
 
     def stacked(self, U) -> np.ndarray:
-        """``[R_u R_X]`` at many points: ``U`` (k, n+1) -> (k, n, n + m)."""
+        """``[R_u R_X]`` at many points: ``U`` (k, n+1) -> (k, n, n + m).
+
+        The inputs are checked once for the whole array and the compiled tape
+        kernel is called directly with work arrays reused from row to row (the
+        same values as :meth:`jacobians`, without its per-call checks and
+        allocations)."""
+        from ..continuation import _kernels as K
+
         U = np.atleast_2d(np.asarray(U, dtype=float))
-        out = np.empty((U.shape[0], self.n, self.n + self.m))
-        for i, row in enumerate(U):
-            Ru, RX, _ = self.jacobians(row)
-            out[i, :, : self.n] = Ru
-            out[i, :, self.n:] = RX
+        k = U.shape[0]
+        n, m = self.n, self.m
+        out = np.empty((k, n, n + m))
+        if not np.all(np.isfinite(U)):
+            raise InputError("`U` must be finite")
+        pt, ct = self.path_tape, self.constraints_tape
+        pargs, cargs = pt.args(), ct.args()
+        Tp, Gp = np.zeros((pt.n_nodes, 2)), np.empty((pt.n_nodes, 1))
+        rp, Jp = np.empty(m), np.empty((m, 1))
+        Tc, Gc = np.zeros((ct.n_nodes, 2)), np.empty((ct.n_nodes, n + m))
+        rc = np.empty(n)
+        x = np.empty(n + m)
+        lam = np.empty(1)
+        for i in range(k):
+            lam[0] = U[i, -1]
+            f = K.eval_jacobian(Tp, Gp, *pargs, 1, pt.out, lam, rp, Jp)
+            if f >= 0:
+                raise pt.domain_error(f)
+            x[:n] = U[i, :n]
+            x[n:] = rp
+            f = K.eval_jacobian(Tc, Gc, *cargs, n + m, ct.out, x, rc, out[i])
+            if f >= 0:
+                raise ct.domain_error(f)
         return out
 
     def columns(self, act: Actuation, kind: str) -> list:

@@ -298,3 +298,23 @@ def test_bad_input():
         amplification(dg, 0, -1.0, "t4")
     with pytest.raises(InputError, match="`end`"):
         amplification_exponent(dg, 0, 2, "t4")
+
+
+def test_stacked_jacobians_equal_the_one_point_jacobians():
+    """``ConstraintJacobians.stacked`` (the kernel called directly, work arrays reused)
+    gives the values of ``jacobians`` at every row, and refuses non-finite states."""
+    from flexkin.design.singularities import ConstraintJacobians
+    from flexkin.errors import InputError
+    from flexkin.models import ThreeUS, circle
+
+    m = ThreeUS(10.0, 2 * np.pi / 3)
+    jac = ConstraintJacobians(m, circle(7.0, 4.0))
+    rng = np.random.default_rng(3)
+    U = rng.uniform(-3, 3, size=(9, 7))
+    S = jac.stacked(U)
+    for row, M in zip(U, S):
+        Ru, RX, _ = jac.jacobians(row)
+        assert np.array_equal(M, np.hstack([Ru, RX]))
+    U[4, 2] = np.nan
+    with pytest.raises(InputError, match="finite"):
+        jac.stacked(U)
