@@ -5,7 +5,7 @@ the diagram's branches are pieces of closed curves cut at the crossings of
 singular curves and at the start point. A *gyration* is one closed curve
 followed once round the path: the pieces chained end to start where they join
 smoothly (the same tangent, up to orientation, modulo the periods), until
-``lam`` has advanced by exactly ``P``. Its range of motion per joint is
+``lam`` has advanced by ``P`` (to the state tolerance). Its range of motion per joint is
 ``max - min`` of the joint along it (the joints unwrapped across the pieces, so
 a joint that turns fully has range ``2 pi``), from the segment polynomials (the
 extrema located where ``dU_j/ds`` changes sign).
@@ -143,10 +143,11 @@ def _chain(diagram, start_bid, ends, tol, cos_tol):
         L = float(b.branch.length)
         a, e = (1, 0) if rev else (0, 1)  # index of the entry and exit ends
         d_lam = float(U[e, -1] - U[a, -1])
-        if advance + d_lam >= P * (1.0 - 1e-12):
-            # the period ends on this piece: cut it where lam has advanced by P
+        if advance + d_lam >= P - tol:
+            # the period ends on this piece (a closed curve returns to its start to the
+            # accuracy of the branch, ``tol``): cut it where lam has advanced by P
             target = U[a, -1] + (P - advance)
-            if abs(U[e, -1] - target) <= 1e-12 * P:
+            if abs(U[e, -1] - target) <= tol:
                 s_cut = L if not rev else 0.0
             else:
                 f = lambda s: float(b.states(s)[-1]) - target  # noqa: E731

@@ -71,3 +71,29 @@ def test_evaluate_reports_the_gyrations_on_a_periodic_path_only(circle_case):
     assert "gyrations" in met._tables()
     with pytest.raises(InputError, match="periodic"):
         gyrations(Diagram(["u", "z"]))  # lam not periodic
+
+
+def test_four_bar_gyrations_crank_rocker_and_non_grashof():
+    """A crank-rocker turns its crank fully: one gyration, the rocker swinging between its
+    extremes at the toggle positions (crank and coupler aligned); a non-Grashof linkage's
+    crank stops at its limit positions: no gyration."""
+    from flexkin.models import FourBar
+
+    m = FourBar(2.0, 7.0, 8.0, 6.0)
+    t3, t4 = m.freudenstein(0.3, mode=1)
+    dg = explore(m.problem(), [float(t3), float(t4)], 0.3, eps=1e-10)
+    g = gyrations(dg)
+    assert len(g) == 1 and g.loc[0, "constant"] == ""
+    # closed form: t4 at the two toggle positions (its extremes); t3 densely sampled
+    tog = m.toggle_positions()
+    t4_tog = np.unwrap(m.freudenstein(tog, mode=1)[1])
+    t2 = np.linspace(-np.pi, np.pi, 400001)
+    t3_all = np.unwrap(m.freudenstein(t2, mode=1)[0])
+    assert abs(g.loc[0, "t4"] - np.ptp(t4_tog)) <= 1e-8
+    assert abs(g.loc[0, "t3"] - np.ptp(t3_all)) <= 1e-8
+    assert range_factor(dg, m, g) is None  # no constant joint: nothing to compare
+
+    nb = FourBar(4.0, 3.0, 3.0, 5.0)
+    t3, t4 = nb.freudenstein(0.3, mode=1)
+    dg2 = explore(nb.problem(), [float(t3), float(t4)], 0.3, eps=1e-10)
+    assert len(gyrations(dg2)) == 0
