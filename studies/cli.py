@@ -715,7 +715,10 @@ def _plot(branch, spec, mechanism, path, file, shift: bool):
                     xycoords=("data", "axes fraction"),
                     xytext=(-4, -4), textcoords="offset points", ha="right", va="top",
                     fontsize=9, color="0.25")
-    unit = " (rad)" if lam_name in ANGLE_COORDS else ""
+    # an angle: phi, or any path parameter of period 2 pi (the four-bar's crank angle t2)
+    lam_angle = lam_name in ANGLE_COORDS or (
+        path.lam_period is not None and abs(path.lam_period - 2.0 * math.pi) <= 1e-12)
+    unit = " (rad)" if lam_angle else ""
     ax.set_xlabel(f"{lam_name}{unit}   (path parameter)")
     if spec.angle_joints:
         shifted = sorted({v for v in shifts.values() if v}) if shifts else []
@@ -728,7 +731,7 @@ def _plot(branch, spec, mechanism, path, file, shift: bool):
         ax.yaxis.set_major_formatter(pi_formatter(2))
     else:
         ax.set_ylabel("joint variable")
-    if lam_name in ANGLE_COORDS:
+    if lam_angle:
         ax.xaxis.set_major_locator(MultipleLocator(math.pi / 2))
         ax.xaxis.set_major_formatter(pi_formatter(2))
     ax.grid(True, lw=0.4, alpha=0.5)
