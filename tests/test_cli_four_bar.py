@@ -65,7 +65,7 @@ def test_limit_positions_of_a_non_grashof_linkage_in_diagram_json(tmp_path):
     record = json.loads((tmp_path / "diagram.json").read_text())
     folds = np.sort(np.mod([p["U"][-1] for p in record["points"] if p["kind"] == "fold"], TWO_PI))
     assert folds.shape == expected.shape
-    assert np.max(np.abs(folds - expected)) <= 1e-8
+    assert np.max(np.abs(folds - expected)) <= 1e-10  # issue 7: limit positions to 1e-10
 
 
 def test_trace_and_metrics_of_the_four_bar(tmp_path):
