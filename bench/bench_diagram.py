@@ -143,7 +143,8 @@ def _probes() -> list:
     import numpy as np
 
     from flexkin.continuation import bifurcation as bif
-    from flexkin.continuation.anm import _Workspace, initial_tangent
+    from flexkin.continuation._workspace import _Workspace
+    from flexkin.continuation.anm import initial_tangent
     from flexkin.continuation.branch import Segment
     from flexkin.models import ThreeUS, screw_motion_branches, screw_motion_state, vertical
 

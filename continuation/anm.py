@@ -30,6 +30,7 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 from . import _kernels as K
+from ._workspace import STATUS_NOT_CONVERGED, STATUS_OK, STATUS_SINGULAR, _Workspace
 from .bifurcation import (analyze_point, bordered_det_sign, clean_series, locate_bifurcation,
                           locate_dip, series_indicator)
 from .branch import Branch, Counters, Segment, SpecialPoint, Termination
@@ -204,51 +205,6 @@ class ANMOptions:
 
     def as_dict(self) -> dict:
         return asdict(self)
-
-
-class _Workspace:
-    """Work arrays of one problem at one order, and the compiled step kernels."""
-
-    def __init__(self, problem: Problem, order: int):
-        tape = problem.tape
-        self.problem = problem
-        self.tape = tape
-        self.args = tape.args()
-        self.out = tape.out
-        m = problem.n + 1
-        self.m = m
-        self.K = order
-        self.T = np.zeros((tape.n_nodes, order + 1))
-        self.G = np.zeros((tape.n_nodes, m))
-        self.coeffs = np.zeros((order + 1, m))
-        self.LU = np.zeros((m, m))
-        self.piv = np.zeros(m, dtype=np.int64)
-        self.r = np.zeros(m - 1)
-        self.J = np.zeros((m - 1, m))
-        self.status = -1
-        self.rcond = math.nan
-
-    def series(self, U, t):
-        """Series at ``U`` (bordering ``t``); ``None`` if singular/domain error."""
-        st, rc = K.anm_series(self.T, self.G, *self.args, self.out, np.ascontiguousarray(U, float),
-                              np.ascontiguousarray(t, float), self.K, self.coeffs, self.LU,
-                              self.piv, self.r, self.J)
-        self.status, self.rcond = st, rc
-        if st != -1:
-            return None
-        return self.coeffs.copy()
-
-    def correct(self, U, t, tol, maxit):
-        """Newton correction of ``U`` in place; returns (status, its, res, step)."""
-        return K.newton_bordered(self.T, self.G, *self.args, self.out, U,
-                                 np.ascontiguousarray(t, float), tol, maxit, self.LU, self.piv,
-                                 self.r, self.J)
-
-    def residual(self, U):
-        f = K.eval_values(self.T, *self.args, self.m, self.out, np.ascontiguousarray(U, float), self.r)
-        if f >= 0:
-            raise self.tape.domain_error(f)
-        return float(np.max(np.abs(self.r)))
 
 
 def step_length(coeffs, eps: float) -> float:
@@ -440,7 +396,7 @@ class ANMContinuer:
         c.residual_evaluations += 1
         c.factorisations += 1
         if coeffs is None:
-            if ws.status == -2:
+            if ws.status == STATUS_SINGULAR:
                 self._singular_stop(ws.rcond)
             else:
                 err = self.problem.tape.domain_error(ws.status)
@@ -551,8 +507,8 @@ class ANMContinuer:
                     Ue[-1] = hit[2]
                 U_before = Ue.copy()
                 status, its, res, _ = ws.correct(Ue, border, target, opts.max_newton)
-                if status == -3 and res <= trigger:
-                    status = -1  # (the tighter target is a margin, not a requirement)
+                if status == STATUS_NOT_CONVERGED and res <= trigger:
+                    status = STATUS_OK  # (the tighter target is a margin, not a requirement)
                 c.corrections += 1
                 c.newton_iterations += its
                 c.jacobian_evaluations += its + 1
@@ -560,14 +516,14 @@ class ANMContinuer:
                 c.factorisations += its
                 corr = float(np.max(np.abs(Ue - U_before)))
                 moved = corr > 1e-2 * max(a, 1e-300) + 1e3 * opts.tol
-                if status != -1 or moved:
+                if status != STATUS_OK or moved:
                     if a * 0.5 >= opts.min_step and final is not Termination.CLOSED:
                         a *= 0.5  # a shorter step (also one that was to end on a bound)
                         seg = Segment(coeffs, a, st.s)
                         final = None
                         continue
                     why = (f"the corrected point moved {corr:.3e} from the series, beyond "
-                           f"{1e-2 * a + 1e3 * opts.tol:.3e}" if status == -1 else
+                           f"{1e-2 * a + 1e3 * opts.tol:.3e}" if status == STATUS_OK else
                            f"Newton did not converge: residual {res:.3e}")
                     self._stop(Termination.CORRECTION_FAILED,
                                f"{Termination.CORRECTION_FAILED.value} at {self.problem.lam_name} "

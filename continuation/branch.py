@@ -11,6 +11,7 @@ from functools import cached_property
 import numpy as np
 
 from . import _kernels as K
+from ._workspace import _Workspace
 from .tape import Tape, trace
 from ..errors import InputError
 
@@ -407,7 +408,6 @@ class Branch:
     # --- special points ---------------------------------------------------------------
     def _series_at(self, U, t):
         """ANM series at ``U`` with bordering ``t`` (no step taken)."""
-        from .anm import _Workspace
         ws = _Workspace(self.problem, self.options.order)
         return ws.series(U, t)
 
@@ -418,7 +418,6 @@ class Branch:
         the root nearest to ``a = 0`` of the new polynomial is taken by Newton's
         method, and the loop repeats until the root is at the expansion point.
         """
-        from .anm import _Workspace
         self._need_problem("refine")
         ws = _Workspace(self.problem, self.options.order)
         U = self(s)

@@ -9,7 +9,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from .anm import ANMContinuer, ANMOptions, _Workspace, initial_tangent
+from ._workspace import _Workspace
+from .anm import ANMContinuer, ANMOptions, initial_tangent
 from .bifurcation import analyze_point, bifurcation_tangents, start_on_ray
 from .branch import Branch, Segment, SpecialPoint, Termination
 from .diagram import Diagram
