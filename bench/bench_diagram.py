@@ -60,7 +60,7 @@ CASES = [("vertical (Fig. 3a)", 1e-6), ("vertical (Fig. 3a)", 1e-10),
 def _cases():
     import numpy as np
 
-    from flexkin.continuation.explore import explore
+    from flexkin.continuation import explore
     from flexkin.models import ThreeUS, circle, screw_motion_branches, screw_motion_state, vertical
 
     m = ThreeUS(10.0, np.pi / 2)
@@ -101,7 +101,7 @@ _PARTS_REGULAR = [
 _PARTS_SINGULAR = [
     ("branch switching (ABE tangents)", "bifurcation_tangents", "bifurcation.py", None),
     ("crossings of the curves (singular.py)", "crossings", "singular.py", None),
-    ("point-on-curve tests (explore_singular._on_curves)", "_on_curves", "explore_singular.py", None),
+    ("point-on-curve tests (explore_singular._on_curves)", "_on_curves", "exploration_singular.py", None),
     ("curve tracing (continue_singular)", "continue_singular", "singular.py", "explore_singular"),
     ("start points (solve_singular)", "solve_singular", "singular.py", "explore_singular"),
 ]

@@ -36,7 +36,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from flexkin.continuation.explore import explore  # noqa: E402
+from flexkin.continuation import explore  # noqa: E402
 from flexkin.models import ThreeUS, circle, screw_motion_branches, screw_motion_state, vertical  # noqa: E402
 from flexkin.studies import figures as current  # noqa: E402
 

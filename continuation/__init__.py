@@ -14,8 +14,8 @@ from .branch import Branch, Counters, Segment, SpecialPoint, Termination
 from .diagram import Diagram, DiagramBranch, DiagramPoint
 from .dual import Dual
 from .errors import ConvergenceError, SingularJacobianError, TaylorDomainError
-from .explore import explore
-from .explore_singular import explore_singular
+from .exploration import explore
+from .exploration_singular import explore_singular
 from .problem import Problem, solve
 from .singular import (SingularCurve, SingularCurveProblem, continue_singular, kernel_analysis,
                        solve_singular)

@@ -707,7 +707,7 @@ def _refuse_singular_curve(problem, u0, lam0, start) -> None:
     singular points, e.g. the 3-US self-motion circle): a branch of ``R = 0`` cannot
     be traced there by ``trace``, only by ``diagram`` (on the extended system)."""
     from ..continuation import solve
-    from ..continuation.explore_singular import singular_along
+    from ..continuation.exploration_singular import singular_along
 
     try:
         U0 = np.append(solve(problem, lam0, u0, tol=1e-12), float(lam0))

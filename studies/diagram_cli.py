@@ -233,7 +233,7 @@ def cmd_diagram(args, argv) -> int:
     prog = f"{PROG} diagram"
     timings = args.timings
     with timings.phase("import"):
-        from ..continuation.explore import explore
+        from ..continuation.exploration import explore
         from ..errors import NumericalError
     with timings.phase("setup"):
         spec, mechanism, path, lam0, options = _diagram_setup(args)

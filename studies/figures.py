@@ -34,7 +34,7 @@ Examples
 --------
 >>> import numpy as np
 >>> from flexkin.continuation import Problem
->>> from flexkin.continuation.explore import explore
+>>> from flexkin.continuation import explore
 >>> from flexkin.studies.figures import plot_diagram
 >>> pitchfork = Problem(lambda u, lam: [u[0] * (lam - u[0] ** 2)], 1)
 >>> dg = explore(pitchfork, [0.0], -1.0, lam_range=(-1, 1))

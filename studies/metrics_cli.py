@@ -130,7 +130,7 @@ def _figure(dg, metrics, act, file):
 
 
 def cmd_metrics(args, argv) -> int:
-    from ..continuation.explore import explore
+    from ..continuation.exploration import explore
     from ..design.actuation import actuation_choices
     from ..design.metrics import evaluate
     from ..errors import InputError, NumericalError

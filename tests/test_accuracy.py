@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from flexkin.continuation import ANMOptions, Problem, continue_branch
-from flexkin.continuation.explore import explore
+from flexkin.continuation import explore
 from flexkin.errors import InputError
 from flexkin.models import ThreeUS, screw_motion_branches, screw_motion_state, vertical
 

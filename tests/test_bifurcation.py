@@ -6,7 +6,7 @@ import pytest
 from flexkin.continuation import Problem, Termination, continue_branch
 from flexkin.continuation.bifurcation import (analyze_point, bifurcation_tangents, bordered_det_sign,
                                       series_indicator)
-from flexkin.continuation.explore import explore
+from flexkin.continuation import explore
 
 
 def lines_of(rays):

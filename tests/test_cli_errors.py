@@ -3,7 +3,6 @@ stderr with exit code 2 (bad input) or 1 (the computation failed), never a trace
 negative numbers are option values; the output directory is checked before computing."""
 
 import contextlib
-import importlib
 import io
 import json
 import os
@@ -15,12 +14,10 @@ import numpy as np
 import pytest
 
 import flexkin.continuation as continuation_pkg
+from flexkin.continuation import exploration as explore_mod
 from flexkin.models import screw_motion_branches, screw_motion_state
 from flexkin.studies import cli
 from flexkin.studies.cli import main
-
-# the module (``import flexkin.continuation.explore as m`` gives the function of that name)
-explore_mod = importlib.import_module("flexkin.continuation.explore")
 
 
 def run(argv):

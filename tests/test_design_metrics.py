@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from flexkin.continuation.explore import explore
+from flexkin.continuation import explore
 from flexkin.design.metrics import evaluate, markdown_table
 from flexkin.errors import InputError
 from flexkin.models import (FourBar, ThreeUS, circle, crank_path, screw_motion_branches,

@@ -27,7 +27,7 @@ import mpmath as mp
 import numpy as np
 import pytest
 
-from flexkin.continuation.explore import explore
+from flexkin.continuation import explore
 from flexkin.design.actuation import actuation_choices
 from flexkin.design.singularities import (ConstraintJacobians, actuated_turning_points,
                                           amplification, amplification_exponent,

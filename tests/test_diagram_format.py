@@ -12,7 +12,7 @@ import pytest
 
 from flexkin.continuation import Problem
 from flexkin.continuation.diagram import Diagram, DiagramFormatError, DiagramPoint
-from flexkin.continuation.explore import explore
+from flexkin.continuation import explore
 from flexkin.errors import InputError
 
 

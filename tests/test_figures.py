@@ -9,7 +9,7 @@ from matplotlib.colors import to_rgba
 
 from flexkin.continuation import Problem, continue_branch
 from flexkin.continuation.diagram import Diagram
-from flexkin.continuation.explore import explore
+from flexkin.continuation import explore
 from flexkin.models import ThreeUS, screw_motion_branches, screw_motion_state, vertical
 from flexkin.studies.figures import (auto_labels, diagram_figure, leg_groups, plot_diagram, plot_poses,
                              resolve_label)

@@ -17,7 +17,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.lines import Line2D
 from matplotlib.figure import Figure
 
-from flexkin.continuation.explore import explore
+from flexkin.continuation import explore
 from flexkin.models import ThreeUS, circle, screw_motion_branches, screw_motion_state, vertical
 from flexkin.studies.figures import auto_labels, diagram_figure, plot_diagram
 

@@ -296,7 +296,7 @@ def test_box_stops_the_singular_curve():
 def test_explore_singular_toy_graph_in_a_window():
     """One open curve of double roots: traced both ways from the start, two branches from
     the start to the window's ends (end None, LAM_RANGE), exact to the series accuracy."""
-    from flexkin.continuation.explore_singular import explore_singular
+    from flexkin.continuation import explore_singular
     p = Problem(axis_toy, 2)
     dg = explore_singular(p, [0.3, 0.3], 0.3, lam_range=(-1.0, 1.0))
     assert len(dg.branches) == 2 and not dg.bifurcation_points

@@ -9,7 +9,7 @@ import pytest
 
 from flexkin.continuation import solve
 from flexkin.continuation.errors import ConvergenceError
-from flexkin.continuation.explore import explore
+from flexkin.continuation import explore
 from flexkin.models import ThreeUS, circle
 
 R, ALPHA = 10.0, np.pi / 2

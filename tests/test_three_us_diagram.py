@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from flexkin.continuation import continue_branch
-from flexkin.continuation.explore import explore
+from flexkin.continuation import explore
 from flexkin.models import ThreeUS, screw_motion_branches, screw_motion_state, vertical
 
 R, ALPHA = 10.0, np.pi / 2

@@ -13,7 +13,7 @@ import itertools
 import numpy as np
 import pytest
 
-from flexkin.continuation.explore import explore
+from flexkin.continuation import explore
 from flexkin.continuation.branch import Termination
 from flexkin.models import ThreeUS, circle, vertical
 from flexkin.studies.registry import three_us_start
@@ -226,7 +226,7 @@ def test_regular_periodic_path_same_for_every_window():
 
 
 def test_lam_window_and_reduction():
-    from flexkin.continuation.explore_singular import lam_window, reduce_lam
+    from flexkin.continuation.exploration_singular import lam_window, reduce_lam
     assert lam_window((0.0, 1.0), TWO_PI) == ((0.0, 1.0), None)
     assert lam_window((-np.pi, np.pi), TWO_PI) == (None, -np.pi)
     assert lam_window(None, TWO_PI) == (None, 0.0)
@@ -305,7 +305,7 @@ def test_cut_segments_evaluate_as_the_original():
     """Cutting a segment re-expands its polynomial at the cut (Ruffini-Horner shift):
     the part evaluates as the original on its range, to rounding."""
     from flexkin.continuation.branch import Segment
-    from flexkin.continuation.explore_singular import _segment_part, _taylor_shift
+    from flexkin.continuation.exploration_singular import _segment_part, _taylor_shift
     rng = np.random.default_rng(3)
     c = rng.standard_normal((21, 3)) / 2.0 ** np.arange(21)[:, None]  # radius ~2
     seg = Segment(c, 1.5, 0.0, end=None)

@@ -15,7 +15,7 @@ from .bifurcation import analyze_point, bifurcation_tangents, start_on_ray
 from .branch import Branch, Segment, SpecialPoint, Termination
 from .diagram import Diagram
 from .errors import ConvergenceError, SingularJacobianError
-from .explore_singular import (explore_singular, is_singular_start, lam_window, reduce_lam,
+from .exploration_singular import (explore_singular, is_singular_start, lam_window, reduce_lam,
                                singular_along)
 from .problem import Problem, solve
 from ..errors import InputError, InputTypeError
