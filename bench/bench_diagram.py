@@ -89,10 +89,15 @@ def _summary(dg) -> dict:
 
 # parts of a run for the profile split: (label, function name, file suffix, caller name or None)
 _PARTS_REGULAR = [
-    ("series kernel of the steps", "series", "anm.py", "step"),
+    # (the rows with caller "step" name the code before the detectors became objects:
+    # the baseline side of the comparison)
+    ("series kernel of the steps", "series", "_workspace.py", "_predict_series"),
+    ("", "series", "anm.py", "step"),
     ("branch switching (ABE tangents, start on ray)", "bifurcation_tangents", "bifurcation.py", None),
     ("", "start_on_ray", "bifurcation.py", None),
-    ("bifurcation monitoring (det. sign, series indicator, locate, dips)", "_safe", "anm.py", "step"),
+    ("bifurcation monitoring (det. sign, series indicator, locate, dips)", "_observe", "anm.py", None),
+    ("", "bordered_det_sign", "bifurcation.py", "_monitor_start"),
+    ("", "_safe", "anm.py", "step"),
     ("", "series_indicator", "bifurcation.py", "step"),
     ("", "bordered_det_sign", "bifurcation.py", "step"),
     ("", "_series_bifurcation", "anm.py", "step"),
@@ -102,6 +107,7 @@ _PARTS_SINGULAR = [
     ("branch switching (ABE tangents)", "bifurcation_tangents", "bifurcation.py", None),
     ("crossings of the curves (singular.py)", "crossings", "singular.py", None),
     ("point-on-curve tests (explore_singular._on_curves)", "_on_curves", "exploration_singular.py", None),
+    ("", "_on_curves", "/explore_singular.py", None),  # (the module's name before the rename)
     ("curve tracing (continue_singular)", "continue_singular", "singular.py", "explore_singular"),
     ("start points (solve_singular)", "solve_singular", "singular.py", "explore_singular"),
 ]
@@ -143,8 +149,8 @@ def _probes() -> list:
     import numpy as np
 
     from flexkin.continuation import bifurcation as bif
-    from flexkin.continuation._workspace import _Workspace
-    from flexkin.continuation.anm import initial_tangent
+    # (anm.py re-exports _Workspace, now defined in _workspace.py: this runs on the baseline too)
+    from flexkin.continuation.anm import _Workspace, initial_tangent
     from flexkin.continuation.branch import Segment
     from flexkin.models import ThreeUS, screw_motion_branches, screw_motion_state, vertical
 

@@ -26,6 +26,7 @@ import logging
 import math
 import numbers
 from dataclasses import asdict, dataclass, replace
+from typing import Protocol
 
 import numpy as np
 
@@ -59,6 +60,69 @@ ORDER_MAX = 40
 EPS_MAX = 1.0
 #: Largest ``eps`` accepted with ``residual_tol=None``.
 EPS_MAX_UNBOUNDED = 1e-4
+
+# --- named thresholds of the step control (their values are part of the method's
+# --- tested behaviour: change them only with the tests that measure them)
+
+#: Floor that keeps logarithms (of row norms, of LU pivots) and divisions finite.
+TINY = 1e-300
+#: The start point is corrected by Newton at least this tightly (whatever ``tol``).
+START_TOL = 1e-12
+#: A unit tangent whose ``lam`` component is at most this is at a fold: the initial
+#: tangent is then oriented on its largest component instead of on ``lam``.
+FOLD_TANGENT_TOL = 1e-12
+#: :func:`step_length`: the estimate from ``U_K`` is replaced by that from ``U_{K-1}``
+#: when it is more than this factor longer (an anomalously small last coefficient).
+LAST_COEFF_FACTOR = 10.0
+#: Default ``closed_tol`` (with the residual bound; its floor without it).
+CLOSED_TOL = 1e-6
+#: Without the residual bound, ``closed_tol`` defaults to ``max(CLOSED_TOL, this * eps)``.
+CLOSED_TOL_EPS_FACTOR = 10.0
+#: Polynomial samples per order of the series at which a step is tested for leaving
+#: the window or the box (the exit itself is then bisected)...
+EXIT_SAMPLES_PER_ORDER = 4
+#: ...with at most this many bisection steps, down to this relative bracket width.
+EXIT_BISECTIONS = 200
+EXIT_RTOL = 1e-15
+#: Steps taken before a segment may close the branch on its start point.
+CLOSURE_AFTER_STEPS = 2
+#: Relative and absolute slack by which a return to the start point may lie beyond a
+#: bound the same step reaches and still count as closed.
+CLOSURE_BOUND_RTOL = 1e-9
+CLOSURE_BOUND_ATOL = 1e-12
+#: A step that would end on a bound or on the start point but is at most this times
+#: ``max(1, max |U|)`` long is not taken: the branch stops where it is.
+NEGLIGIBLE_STEP = 1e-14
+#: Steps taken before the collapse test (a step shorter than ``collapse`` times the
+#: longest one stops the branch) applies.
+COLLAPSE_AFTER_STEPS = 3
+#: With the residual bound, a step end is corrected when its residual exceeds
+#: ``min(tol, END_MARGIN * residual_tol)``, to ``END_MARGIN`` times that.
+END_MARGIN = 0.1
+#: Shortenings of one step (domain errors, failed corrections) before the branch
+#: stops with ``CORRECTION_FAILED``.
+MAX_STEP_RETRIES = 60
+#: Factor by which a step is shortened after a domain error or a failed correction
+#: (and after a residual sample outside the domain, in the residual bound).
+STEP_CUT = 0.5
+#: A corrected end that moved more than ``CORRECTION_MAX_MOVE * a +
+#: CORRECTION_MOVE_TOL * tol`` from the polynomial has jumped (towards another
+#: branch): the step is shortened.
+CORRECTION_MAX_MOVE = 1e-2
+CORRECTION_MOVE_TOL = 1e3
+#: Residual bound: a step over the bound is shortened by the truncation-model factor
+#: times ``RESIDUAL_SAFETY``, clipped into ``[RESIDUAL_CUT_MIN, RESIDUAL_CUT_MAX]``.
+RESIDUAL_SAFETY = 0.95
+RESIDUAL_CUT_MIN = 0.1
+RESIDUAL_CUT_MAX = 0.9
+#: A singular bordered matrix: Ruiz equilibration sweeps before its rcond is re-measured...
+RUIZ_SWEEPS = 20
+#: ...and the equilibrated rcond above which it is badly scaled, not singular.
+SCALED_RCOND_MIN = 1e-10
+#: The growth of ``max |U|`` reported with a badly scaled stop is over this many steps;
+#: the branch "runs off towards infinity" when it grew by more than ``RUN_OFF_GROWTH``.
+GROWTH_STEPS = 10
+RUN_OFF_GROWTH = 2.0
 
 
 def _real(name, v, *, positive=False, allow_inf=False):
@@ -178,8 +242,8 @@ class ANMOptions:
         if self.min_step >= self.max_step:
             raise InputError(f"`min_step` must be < `max_step`, got {self.min_step} >= {self.max_step}")
         if self.closed_tol is None:
-            object.__setattr__(self, "closed_tol", 1e-6 if self.residual_tol is not None
-                               else max(1e-6, 10.0 * float(self.eps)))
+            object.__setattr__(self, "closed_tol", CLOSED_TOL if self.residual_tol is not None
+                               else max(CLOSED_TOL, CLOSED_TOL_EPS_FACTOR * float(self.eps)))
         _real("closed_tol", self.closed_tol, positive=True)
         if not (isinstance(self.collapse, (int, float)) and 0 <= self.collapse < 1):
             raise InputError(f"`collapse` must be a number in [0, 1), got {self.collapse!r}")
@@ -225,7 +289,7 @@ def step_length(coeffs, eps: float) -> float:
     a = est(K_)
     if K_ >= 3:
         b = est(K_ - 1)
-        if a > 10.0 * b:
+        if a > LAST_COEFF_FACTOR * b:
             a = b
     return a
 
@@ -235,7 +299,7 @@ def initial_tangent(problem: Problem, U, direction: int = 1) -> np.ndarray:
     _, J = problem.jacobian_U(U)
     _, sv, vt = np.linalg.svd(J)
     t = vt[-1]
-    if abs(t[-1]) > 1e-12:
+    if abs(t[-1]) > FOLD_TANGENT_TOL:
         t = t * np.sign(t[-1]) * direction
     else:  # at a fold: orient on the largest component
         j = int(np.argmax(np.abs(t)))
@@ -255,11 +319,375 @@ class ContState:
     message: str = ""
 
 
+# --- bifurcation detectors ---------------------------------------------------------------
+#
+# Three detectors watch the steps for bifurcation points (each locates, classifies and
+# records the points it confirms; see :class:`Detector`). They run when
+# ``options.bifurcations`` is "record" or "stop" and none runs when it is "off".
+
+#: The series detector looks at singular points the series points at within this many
+#: step lengths ``a*`` ahead.
+SERIES_LOOKAHEAD = 2.0
+#: The cleaned series is used up to this many times the distance ``a_b`` of the singular
+#: point it points at (the step over the point ends there).
+SERIES_REACH = 1.5
+#: Largest residual max-norm at the end of the cleaned series for it to describe the
+#: branch past the point (else a false alarm, e.g. a complex singularity near a fold).
+CLEAN_SERIES_RTOL = 1e-6
+#: A minimum of the bordered determinant counts as an even crossing (a bifurcation
+#: without a sign change) when its log-modulus, relative to the segment start, is below
+#: this (a drop by nine orders of magnitude).
+DIP_LOGDET_MAX = math.log(1e-9)
+#: A located point is kept when its residual max-norm is at most this times ``tol``.
+LOCATED_RESIDUAL_FACTOR = 1e3
+#: Max-norm distance (modulo the periods) under which a point is one already recorded.
+SAME_POINT_TOL = 1e-6
+#: Fractions of the last segment at which its interior is probed for a determinant dip.
+DIP_SAMPLES = np.array([0.25, 0.5, 0.75])
+#: An interior dip: the smallest probed log-modulus is below both ends' by more than this
+#: (about log 10: a tenth of the smaller end value).
+INTERIOR_DIP_DROP = 2.3
+#: A dip at the previous step start: its log-modulus is below the larger of its two
+#: neighbours by more than this.
+STEP_DIP_DROP = 0.5
+#: Slack (in pseudo-arc-length) of the test "this dip was found already by the sign change".
+FOUND_S_TOL = 1e-12
+#: At a singular branch end the sign change is also looked for this far past the end
+#: (as a fraction of the last step)...
+END_LOOKAHEAD = 1.02
+#: ...and a root found there is the end point when it lies within this times
+#: ``max(1, a)`` of it.
+END_ROOT_TOL = 1e-3
+#: The branch end is itself singular when the determinant's log-modulus there is below
+#: the smallest one at the step starts by more than this (about nine orders of magnitude).
+SINGULAR_END_DROP = 20.0
+
+
+@dataclass
+class StepContext:
+    """What the detectors see of one step.
+
+    ``phase`` says when they are called: ``"start"`` (the bordered matrix of the
+    series at the step start is factored; ``sign`` and ``logdet`` are its
+    determinant's), ``"series"`` (the series ``coeffs`` and its step length ``a``
+    are known, nothing is taken yet) or ``"end"`` (the last segment of the
+    branch was taken; ``sign`` and ``logdet`` are the determinant's at its end).
+    ``logdet`` is relative to the row norms at the branch start.
+    ``sign_changed`` says whether the sign differs from the one recorded at the
+    previous step start (over a segment of the branch), ``singular_end``
+    (``"end"`` only) whether the determinant collapsed at the branch end.
+    """
+
+    phase: str
+    sign: int = 0
+    logdet: float = math.nan
+    sign_changed: bool = False
+    singular_end: bool = False
+    coeffs: np.ndarray | None = None
+    a: float = math.nan
+
+
+@dataclass(frozen=True)
+class Detection:
+    """What a detector did with a confirmed bifurcation point: the branch stops there
+    (``stop``, the segments already cut at the point), or the step goes over it on the
+    series ``step_over = (coeffs, a)``."""
+
+    stop: bool = False
+    step_over: tuple | None = None
+
+
+class Detector(Protocol):
+    """A bifurcation detector: :meth:`observe` looks at one phase of a step, locates,
+    classifies and records (in ``continuer.bifurcations``) the points it confirms, and
+    returns a :class:`Detection` when that changes the step, else ``None``. A
+    :class:`~continuation.errors.TaylorDomainError` while probing means nothing is
+    confirmed."""
+
+    name: str
+
+    def observe(self, ctx: StepContext) -> Detection | None:
+        ...
+
+
+class _DetectorBase:
+    """Access to the continuer whose steps a detector watches."""
+
+    name = ""
+
+    def __init__(self, cont: ANMContinuer):
+        self.cont = cont
+
+    def _known(self, U) -> bool:
+        wrap = self.cont.problem.wrap
+        return any(np.max(np.abs(wrap(p.U - U))) < SAME_POINT_TOL for p in self.cont.bifurcations)
+
+
+class SeriesDetector(_DetectorBase):
+    """Power-series analysis: the last coefficients of the series form a geometric
+    progression (ratio ``a_b``) pointing at a singular point within
+    :data:`SERIES_LOOKAHEAD` step lengths ahead. Phase ``"series"``."""
+
+    name = "series"
+
+    def observe(self, ctx: StepContext) -> Detection | None:
+        if ctx.phase != "series":
+            return None
+        geo, a_b, _ = series_indicator(ctx.coeffs)
+        if not (geo and 0.0 < a_b <= SERIES_LOOKAHEAD * ctx.a):
+            return None
+        try:
+            done = self._series_bifurcation(ctx.coeffs, a_b)
+        except TaylorDomainError:  # the cleaned series left the residual's domain
+            done = None
+        if done is True:
+            return Detection(stop=True)
+        if done is not None:  # step over the point on the cleaned series
+            return Detection(step_over=done)
+        return None
+
+    def _series_bifurcation(self, coeffs, a_b):
+        """The series point at a singular point at distance ``a_b``: remove the
+        geometric part, look for the point on the cleaned series (determinant sign
+        change or minimum) and record it. Returns ``True`` if the branch stops
+        there, ``(coeffs, a)`` to step over it on the cleaned series, ``None`` if
+        nothing is confirmed."""
+        cont = self.cont
+        st = cont.state
+        clean = clean_series(coeffs, a_b)
+        seg = Segment(clean, SERIES_REACH * a_b, st.s)
+        # cheap test first: the cleaned series must still describe the branch past
+        # the point (a false alarm, e.g. a complex singularity near a fold, does not)
+        if np.max(np.abs(cont.problem.residual_U(seg(seg.a_max)))) > CLEAN_SERIES_RTOL:
+            return None
+        ws = _Workspace(cont.problem, cont.options.order)
+        found = locate_bifurcation(ws, seg, 0.0, seg.a_max)
+        how = "series+determinant sign"
+        if found is None:
+            a, val = locate_dip(cont.problem, seg)
+            if val > DIP_LOGDET_MAX or not 0.0 < a < seg.a_max:
+                return None
+            found = (seg(a), seg.unit_tangent(a), a, None)
+            how = "series+determinant minimum"
+        U, t, a, near = found
+        if np.max(np.abs(cont.problem.residual_U(U))) > LOCATED_RESIDUAL_FACTOR * cont.options.tol:
+            return None
+        if self._known(U):
+            return None
+        _, J0 = cont.problem.jacobian_U(st.U)
+        an = analyze_point(cont.problem, U, scale=float(np.linalg.norm(J0, 2)))
+        if an.kernel_dim < 2:
+            return None
+        info = {"kernel_dim": an.kernel_dim, "singular_values": an.singular_values.tolist(),
+                "detected_by": how, "series_distance": a_b,
+                "residual": float(np.max(np.abs(cont.problem.residual_U(U))))}
+        cont.bifurcations.append(SpecialPoint(an.kind, st.s + a, U, t, "", info))
+        log.info("%s at %s = %.12g (kernel dim %d, from the series)", an.kind,
+                 cont.problem.lam_name, U[-1], an.kernel_dim)
+        if cont.options.bifurcations == "stop":
+            if near is None:
+                cont.segments.append(Segment(clean, a, st.s, math.nan, 0.0, 0.0, U.copy()))
+            else:
+                a_e, c2, b = near
+                if a_e > 0:
+                    cont.segments.append(Segment(clean, a_e, st.s, math.nan, 0.0, 0.0, c2[0].copy()))
+                cont.segments.append(Segment(c2, b, st.s + a_e, math.nan, 0.0, 0.0, U.copy()))
+            cont.state.step += 1
+            cont.counters.steps += 1
+            return cont._end_at(U, t, cont.segments[-1].s1)
+        return clean, SERIES_REACH * a_b
+
+
+class SignChangeDetector(_DetectorBase):
+    """Sign change of the bordered determinant over the last segment (phase
+    ``"start"`` of the next step, or ``"end"`` after the last segment, where an end
+    point that is itself singular counts too): located on the segment, classified
+    and recorded; with ``bifurcations='stop'`` the branch is cut there."""
+
+    name = "determinant sign"
+
+    def observe(self, ctx: StepContext) -> Detection | None:
+        if ctx.phase == "start" and ctx.sign_changed:
+            stop = _safe(self._bifurcation_in_last_segment)
+        elif ctx.phase == "end" and (ctx.sign_changed or ctx.singular_end):
+            stop = _safe(self._bifurcation_in_last_segment, ctx.singular_end)
+        else:
+            return None
+        return Detection(stop=True) if stop else None
+
+    def _bifurcation_in_last_segment(self, singular_end: bool = False) -> bool:
+        """The bordered determinant changed sign over the last segment: locate,
+        classify and record the point; with ``bifurcations='stop'`` cut the
+        branch there. Returns whether the branch stops."""
+        cont = self.cont
+        seg = cont.segments[-1]
+        ws = _Workspace(cont.problem, cont.options.order)
+        found = locate_bifurcation(ws, seg, 0.0, seg.a_max)
+        if found is None and singular_end:  # look just past the end, on the series
+            found = locate_bifurcation(ws, replace(seg, a_max=END_LOOKAHEAD * seg.a_max), 0.0,
+                                       END_LOOKAHEAD * seg.a_max)
+            if found is not None and \
+                    np.max(np.abs(found[0] - seg.end)) > END_ROOT_TOL * max(1.0, seg.a_max):
+                found = None  # the root is not at the end point
+        if found is None and singular_end:
+            found = (seg.end.copy(), seg.unit_tangent(seg.a_max), seg.a_max, None)
+        if found is None:  # the sign change is not confirmed on the corrected branch
+            return False
+        U, t, a, near = found
+        _, J0 = cont.problem.jacobian_U(seg.start)
+        an = analyze_point(cont.problem, U, scale=float(np.linalg.norm(J0, 2)))
+        geo, a_b, _ = series_indicator(seg.coeffs)
+        kind = an.kind if an.kernel_dim >= 2 else "bifurcation (unconfirmed rank)"
+        info = {"kernel_dim": an.kernel_dim, "singular_values": an.singular_values.tolist(),
+                "detected_by": "determinant" + ("+series" if geo and a_b > 0 else ""),
+                "series_distance": a_b if geo else math.nan,
+                "residual": float(np.max(np.abs(cont.problem.residual_U(U))))}
+        pt = SpecialPoint(kind, seg.s0 + a, U, t, "", info)
+        known = self._known(U)
+        if known and cont.options.bifurcations != "stop":
+            return False  # found already (from the series, before the sign change)
+        cont.bifurcations.append(pt)
+        log.info("%s at %s = %.12g (kernel dim %d)", kind, cont.problem.lam_name, U[-1], an.kernel_dim)
+        if cont.options.bifurcations != "stop":
+            return False
+        if near is None:
+            cont.segments[-1] = Segment(seg.coeffs, a, seg.s0, seg.rcond, seg.residual_end,
+                                        seg.correction, U.copy())
+            s_end = seg.s0 + a
+        else:  # cut the step where the re-expansion starts and end on the re-expansion
+            a_e, coeffs, b = near
+            cont.segments.pop()
+            if a_e > 0:
+                cont.segments.append(Segment(seg.coeffs, a_e, seg.s0, seg.rcond, seg.residual_end,
+                                             seg.correction, coeffs[0].copy()))
+            cont.segments.append(Segment(coeffs, b, seg.s0 + a_e, math.nan, 0.0, 0.0, U.copy()))
+            s_end = seg.s0 + a_e + b
+        pt = SpecialPoint(kind, s_end, U, t, "", info)
+        cont.bifurcations[-1] = pt
+        return cont._end_at(U, t, s_end)
+
+
+class DipDetector(_DetectorBase):
+    """Even crossings (a bifurcation without a sign change): the bordered
+    determinant dips without changing sign, at the previous step start (phase
+    ``"start"``) or inside the last segment (``"start"`` and ``"end"``). Looked for
+    only where the sign did not change."""
+
+    name = "determinant minimum"
+
+    def observe(self, ctx: StepContext) -> Detection | None:
+        cont = self.cont
+        if ctx.phase == "start" and not ctx.sign_changed:
+            if len(cont._logdet) >= 3 and _safe(self._dip):
+                return Detection(stop=True)
+            if cont.segments and _safe(self._interior_dip, ctx.logdet):
+                return Detection(stop=True)
+        elif ctx.phase == "end" and not (ctx.sign_changed or ctx.singular_end):
+            if _safe(self._interior_dip, ctx.logdet):
+                return Detection(stop=True)
+        return None
+
+    def _interior_dip(self, g_end: float) -> bool:
+        """The bordered determinant is much smaller inside the last segment than at
+        both its ends (an even crossing inside one long step): look for it there."""
+        cont = self.cont
+        seg = cont.segments[-1]
+        g_start = cont._logdet[-2] if len(cont._logdet) >= 2 else g_end
+        ws = cont._probe
+        vals = np.empty(DIP_SAMPLES.size)
+        K.bordered_logdets(ws.T, ws.G, *ws.args, ws.out, seg.coeffs, DIP_SAMPLES * seg.a_max, vals)
+        inner = float(np.min(vals)) - cont._rows
+        if not inner < min(g_start, g_end) - INTERIOR_DIP_DROP:  # (a nan, a domain error, is not a dip)
+            return False
+        return self._dip(candidates=(-1,))
+
+    def _dip(self, candidates=None) -> bool:
+        """The bordered determinant dipped at the previous step start without a
+        sign change: look for an even crossing in the two segments around it (or
+        in the segments ``candidates``)."""
+        cont = self.cont
+        if candidates is None:
+            g0, g1, g2 = cont._logdet[-3:]
+            if not (g1 < g0 and g1 <= g2 and g1 < max(g0, g2) - STEP_DIP_DROP) or len(cont.segments) < 2:
+                return False
+            candidates = (-2, -1)
+        if cont.bifurcations and \
+                cont.bifurcations[-1].s >= cont.segments[candidates[0]].s0 - FOUND_S_TOL:
+            return False  # already found (by the sign change) in these segments
+        best = None
+        for j in candidates:
+            seg = cont.segments[j]
+            a, val = locate_dip(cont.problem, seg)
+            if best is None or val < best[2]:
+                best = (j, a, val)
+        j, a, val = best
+        if val > DIP_LOGDET_MAX:
+            return False
+        seg = cont.segments[j]
+        U = seg(a)
+        t = seg.unit_tangent(a)
+        _, J0 = cont.problem.jacobian_U(seg.start)
+        an = analyze_point(cont.problem, U, scale=float(np.linalg.norm(J0, 2)))
+        if an.kernel_dim < 2:
+            return False
+        info = {"kernel_dim": an.kernel_dim, "singular_values": an.singular_values.tolist(),
+                "detected_by": "determinant minimum (even crossing)",
+                "residual": float(np.max(np.abs(cont.problem.residual_U(U))))}
+        pt = SpecialPoint(an.kind, seg.s0 + a, U, t, "", info)
+        cont.bifurcations.append(pt)
+        log.info("%s at %s = %.12g (kernel dim %d, even crossing)", an.kind,
+                 cont.problem.lam_name, U[-1], an.kernel_dim)
+        if cont.options.bifurcations != "stop":
+            return False
+        if j == -2:
+            cont.segments.pop()
+        last = cont.segments.pop()
+        cont.segments.append(Segment(last.coeffs, a, last.s0, last.rcond, last.residual_end,
+                                     last.correction, U.copy()))
+        return cont._end_at(U, t, last.s0 + a)
+
+
+def _safe(fn, *args):
+    """Run a locating routine; a domain error while probing (a polynomial point
+    outside the residual's domain) means nothing is confirmed."""
+    try:
+        return fn(*args)
+    except TaylorDomainError:
+        return False
+
+
+def _detectors(cont: ANMContinuer) -> list:
+    """The detectors that ``cont.options`` selects, in the order they run."""
+    if cont.options.bifurcations == "off":
+        return []
+    return [SignChangeDetector(cont), DipDetector(cont), SeriesDetector(cont)]
+
+
+# --- the continuer -------------------------------------------------------------------------
+
+@dataclass
+class _StepEnd:
+    """Where the step being taken ends: at ``a`` on the polynomial, or (``final``) on
+    a bound (``hit = (a, component, value)``) or back on the start point
+    (``closed_point``)."""
+
+    a: float
+    final: Termination | None = None
+    hit: tuple | None = None
+    closed_point: np.ndarray | None = None
+
+
 class ANMContinuer:
     """Iterator over the ANM steps of one branch.
 
     Each ``next()`` computes one segment; iteration ends when a stop criterion
     is met, with ``self.state.termination`` saying which.
+
+    A step (:meth:`step`) computes the series at the current point, lets the
+    bifurcation detectors (:class:`Detector`: determinant sign changes,
+    determinant dips, series analysis) look at it, chooses the step length
+    (from the series, then shortened to the residual bound), cuts it at the
+    window, the box or the start point (closed branch), and corrects its end.
 
     Parameters
     ----------
@@ -290,7 +718,7 @@ class ANMContinuer:
         self.counters = Counters()
         opts = self.options
         if correct_start:
-            u0 = solve(problem, lam0, u0, tol=min(opts.tol, 1e-12))
+            u0 = solve(problem, lam0, u0, tol=min(opts.tol, START_TOL))
         U = problem._U(u0, lam0)
         if tangent is None:
             t = initial_tangent(problem, U, direction)
@@ -308,6 +736,7 @@ class ANMContinuer:
             raise InputError(f"`box` bounds must have n = {problem.n} entries, got {len(opts.box[0])}")
         self._box = None if opts.box is None else (np.asarray(opts.box[0]), np.asarray(opts.box[1]))
         self.bifurcations: list[SpecialPoint] = []
+        self.detectors: list[Detector] = _detectors(self)
         self._det_sign = 0
         self._logdet: list[float] = []  # log|det| of the bordered matrix at step starts,
         self._rows = None                # relative to its row norms at the branch start
@@ -349,7 +778,7 @@ class ANMContinuer:
                     bounds.append((j, self._box[1][j], 1))
         if not bounds:
             return None
-        a = np.linspace(0.0, a_max, 4 * seg.order + 1)
+        a = np.linspace(0.0, a_max, EXIT_SAMPLES_PER_ORDER * seg.order + 1)
         V = seg(a)
         best = None
         for comp, val, side in bounds:
@@ -366,10 +795,10 @@ class ANMContinuer:
             if flo == 0.0 or flo * fhi > 0:
                 root = lo_a
             else:
-                for _ in range(200):
+                for _ in range(EXIT_BISECTIONS):
                     mid = 0.5 * (lo_a + hi_a)
                     fm = f(mid)
-                    if fm == 0 or hi_a - lo_a < 1e-15 * max(1.0, hi_a):
+                    if fm == 0 or hi_a - lo_a < EXIT_RTOL * max(1.0, hi_a):
                         break
                     if (fm > 0) == (flo > 0):
                         lo_a, flo = mid, fm
@@ -380,16 +809,61 @@ class ANMContinuer:
                 best = (root, comp, val)
         return best
 
+    def _observe(self, ctx: StepContext) -> Detection | None:
+        """Run the detectors on one phase of the step; the first detection that
+        stops the branch or steps over a point is returned (the others have
+        only recorded their points)."""
+        for det in self.detectors:
+            try:
+                found = det.observe(ctx)
+            except TaylorDomainError:  # probing left the residual's domain: nothing confirmed
+                found = None
+            if found is not None and (found.stop or found.step_over is not None):
+                return found
+        return None
+
     def step(self) -> Segment | None:
         """Compute one segment and advance the state. Returns ``None`` when stopped."""
         st = self.state
         if st.termination is not Termination.RUNNING:
             return None
         opts = self.options
-        c = self.counters
         if st.step >= opts.max_steps:
             self._stop(Termination.MAX_STEPS)
             return None
+        coeffs = self._predict_series()
+        if coeffs is None:
+            return None
+        if self.detectors and self._monitor_start():
+            return None
+        chosen = self._choose_step(coeffs)
+        if chosen is None:
+            return None
+        coeffs, a = chosen
+        seg = Segment(coeffs, a, st.s)
+        end = self._bound_or_closure(seg, a)
+        if end is None:
+            return None
+        corrected = self._correct_end(coeffs, end)
+        if corrected is None:
+            return None
+        seg, Ue, te, final = corrected
+        self._advance(seg, Ue, te)
+        if final is not None or st.step >= opts.max_steps:
+            # last segment: compare the determinant sign at its end as well
+            if self.detectors and self._det_sign and self._monitor_end(Ue, te):
+                return seg
+        if final is not None:
+            self._stop(final)
+        elif st.step >= opts.max_steps:
+            self._stop(Termination.MAX_STEPS)
+        return seg
+
+    def _predict_series(self):
+        """The series of the branch at the current point (``None`` after stopping
+        the branch: a singular or badly scaled bordered matrix, a domain error)."""
+        st = self.state
+        c = self.counters
         ws = self.ws
         coeffs = ws.series(st.U, st.tangent)
         c.jacobian_evaluations += 1
@@ -402,49 +876,67 @@ class ANMContinuer:
                 err = self.problem.tape.domain_error(ws.status)
                 self._stop(Termination.DOMAIN, f"{Termination.DOMAIN.value}: {err}")
             return None
-        c.series_orders += opts.order - 1
-        if opts.bifurcations != "off":
-            sign = bordered_det_sign(ws.LU, ws.piv)
-            if self._rows is None:  # fixed reference scale: the rows at the branch start
-                rows = np.linalg.norm(np.vstack([ws.J, st.tangent]), axis=1)
-                self._rows = float(np.sum(np.log(np.maximum(rows, 1e-300))))
-            g = float(np.sum(np.log(np.abs(np.diag(ws.LU)) + 1e-300)) - self._rows)
-            self._logdet.append(g)
-            if self._skip_sign_once:
-                self._skip_sign_once = False  # (stepped over a point found from the series)
-            elif self._det_sign and sign and sign != self._det_sign and self.segments:
-                stop = self._safe(self._bifurcation_in_last_segment)
-                if stop:
-                    return None
-            elif len(self._logdet) >= 3 and self._safe(self._dip):
-                return None
-            elif self.segments and self._safe(self._interior_dip, g):
-                return None
-            if sign:
-                self._det_sign = sign
+        c.series_orders += self.options.order - 1
+        return coeffs
+
+    def _monitor_start(self) -> bool:
+        """The bordered determinant at the step start (from the LU of the series)
+        and the detectors of phase ``"start"``. Returns whether the branch stops."""
+        ws = self.ws
+        sign = bordered_det_sign(ws.LU, ws.piv)
+        if self._rows is None:  # fixed reference scale: the rows at the branch start
+            rows = np.linalg.norm(np.vstack([ws.J, self.state.tangent]), axis=1)
+            self._rows = float(np.sum(np.log(np.maximum(rows, TINY))))
+        g = float(np.sum(np.log(np.abs(np.diag(ws.LU)) + TINY)) - self._rows)
+        self._logdet.append(g)
+        if self._skip_sign_once:
+            self._skip_sign_once = False  # (stepped over a point found from the series)
+        else:
+            changed = bool(self._det_sign and sign and sign != self._det_sign and self.segments)
+            found = self._observe(StepContext("start", sign, g, sign_changed=changed))
+            if found is not None and found.stop:
+                return True
+        if sign:
+            self._det_sign = sign
+        return False
+
+    def _monitor_end(self, Ue, te) -> bool:
+        """The detectors of phase ``"end"`` on the last segment of the branch (a sign
+        change over it, an end point that is itself singular, e.g. a bound placed
+        exactly on a bifurcation point, or an interior dip). Returns whether the
+        branch stopped at a point found there."""
+        _, J = self.problem.jacobian_U(Ue)
+        sign, logdet = np.linalg.slogdet(np.vstack([J, te]))
+        singular_end = logdet - self._rows < min(self._logdet) - SINGULAR_END_DROP
+        changed = bool(sign and sign != self._det_sign)
+        found = self._observe(StepContext("end", int(sign), float(logdet - self._rows),
+                                          sign_changed=changed, singular_end=bool(singular_end)))
+        return found is not None and found.stop
+
+    def _choose_step(self, coeffs):
+        """The step length: from the series (``eps``, ``max_step``), over a point
+        the series detector confirms (on its cleaned series), else shortened to
+        the residual bound; checked against ``min_step`` and the collapse test.
+        Returns ``(coeffs, a)``, or ``None`` after stopping the branch."""
+        st = self.state
+        opts = self.options
         a = step_length(coeffs, opts.eps)
         a = min(a, opts.max_step)
         stepping_over = False
-        if opts.bifurcations != "off":
-            # power-series analysis: the last coefficients of the series point at a
-            # singular point just ahead (geometric progression, ratio a_b)
-            geo, a_b, _ = series_indicator(coeffs)
-            if geo and 0.0 < a_b <= 2.0 * a:
-                try:
-                    done = self._series_bifurcation(coeffs, a_b)
-                except TaylorDomainError:  # the cleaned series left the residual's domain
-                    done = None
-                if done is True:
-                    return None
-                if done is not None:  # step over the point on the cleaned series
-                    coeffs, a = done
-                    stepping_over = True
+        if self.detectors:
+            found = self._observe(StepContext("series", coeffs=coeffs, a=a))
+            if found is not None and found.stop:
+                return None
+            if found is not None:  # step over the point on the cleaned series
+                coeffs, a = found.step_over
+                stepping_over = True
+                self._skip_sign_once = True  # the determinant changes sign over the jump
         if opts.residual_tol is not None and not stepping_over:
             a = self._residual_bounded(coeffs, a)
             if a is None:
                 return None
         longest = self._longest
-        collapse = st.step >= 3 and a < opts.collapse * longest
+        collapse = st.step >= COLLAPSE_AFTER_STEPS and a < opts.collapse * longest
         self._longest = max(longest, a)
         if a < opts.min_step or collapse:
             why = (f"a* = {a:.3e}" if not collapse else
@@ -453,36 +945,57 @@ class ANMContinuer:
                        f"{Termination.STEP_TOO_SMALL.value}: {why} at "
                        f"{self.problem.lam_name} = {st.U[-1]:.10g}")
             return None
-        seg = Segment(coeffs, a, st.s)
-        final = None
+        return coeffs, a
+
+    def _bound_or_closure(self, seg: Segment, a: float) -> _StepEnd | None:
+        """Where the step ends: cut at the first exit from the window or the box,
+        or at the start point when the segment passes through it (or through one
+        of its images, for periodic components; a return that coincides with a
+        bound counts as closed). ``None`` after stopping the branch on a bound or
+        the start point already reached."""
+        st = self.state
+        opts = self.options
+        coeffs = seg.coeffs
+        end = _StepEnd(a)
         hit = self._first_exit(seg, a)
-        # closed branch: does this segment pass through the start point (or
-        # through one of its images, for periodic components)? A return that
-        # coincides with a bound counts as closed.
-        if st.step >= 2:
+        if st.step >= CLOSURE_AFTER_STEPS:
             img = coeffs[0] + self.problem.wrap(self.start - coeffs[0])
             a_s = float(np.dot(img - coeffs[0], coeffs[1]))
-            a_lim = a if hit is None else hit[0] * (1 + 1e-9) + 1e-12
+            a_lim = a if hit is None else hit[0] * (1 + CLOSURE_BOUND_RTOL) + CLOSURE_BOUND_ATOL
             if 0.0 < a_s <= a_lim and np.max(np.abs(seg(a_s) - img)) < opts.closed_tol:
-                a = a_s
-                final = Termination.CLOSED
-                closed_point = img
+                end = _StepEnd(a_s, Termination.CLOSED, closed_point=img)
                 hit = None
         if hit is not None:
-            a = hit[0]
-            final = Termination.LAM_RANGE if hit[1] == -1 else Termination.BOX
-        if final is not None and a <= 1e-14 * max(1.0, float(np.max(np.abs(st.U)))):
-            self._stop(final)
+            end = _StepEnd(hit[0], Termination.LAM_RANGE if hit[1] == -1 else Termination.BOX, hit)
+        if end.final is not None and end.a <= NEGLIGIBLE_STEP * max(1.0, float(np.max(np.abs(st.U)))):
+            self._stop(end.final)
             return None
-        # end point and its correction: a step end whose residual exceeds tol (and a
-        # tenth of residual_tol, so that the next segment starts well inside the
-        # bound) is corrected, to a tenth of that threshold
+        return end
+
+    def _correct_end(self, coeffs, end: _StepEnd):
+        """The end point of the step and its Newton correction.
+
+        A step end whose residual exceeds ``tol`` (and :data:`END_MARGIN` times
+        ``residual_tol``, so that the next segment starts well inside the bound)
+        is corrected, to :data:`END_MARGIN` times that threshold. A step whose
+        end leaves the residual's domain, or whose correction fails or moves
+        the point too far from the polynomial (a jump to another branch), is
+        halved (at most :data:`MAX_STEP_RETRIES` times, not below ``min_step``).
+        Returns ``(segment, U_end, t_end, final)``, or ``None`` after stopping
+        the branch.
+        """
+        st = self.state
+        opts = self.options
+        c = self.counters
+        ws = self.ws
+        a, final, hit, closed_point = end.a, end.final, end.hit, end.closed_point
+        seg = Segment(coeffs, a, st.s)
         if opts.residual_tol is None:
             trigger = target = opts.tol
         else:
-            trigger = min(opts.tol, 0.1 * opts.residual_tol)
-            target = 0.1 * trigger
-        for attempt in range(60):
+            trigger = min(opts.tol, END_MARGIN * opts.residual_tol)
+            target = END_MARGIN * trigger
+        for attempt in range(MAX_STEP_RETRIES):
             Ue = seg(a)
             te = seg.unit_tangent(a)
             if final is Termination.CLOSED:
@@ -490,8 +1003,8 @@ class ANMContinuer:
             try:
                 res0 = ws.residual(Ue)
             except TaylorDomainError as err:  # the step end left the residual's domain
-                if a * 0.5 >= opts.min_step:
-                    a *= 0.5
+                if a * STEP_CUT >= opts.min_step:
+                    a *= STEP_CUT
                     seg = Segment(coeffs, a, st.s)
                     final = None if final is not Termination.CLOSED else final
                     continue
@@ -515,15 +1028,16 @@ class ANMContinuer:
                 c.residual_evaluations += its + 1
                 c.factorisations += its
                 corr = float(np.max(np.abs(Ue - U_before)))
-                moved = corr > 1e-2 * max(a, 1e-300) + 1e3 * opts.tol
+                moved = corr > CORRECTION_MAX_MOVE * max(a, TINY) + CORRECTION_MOVE_TOL * opts.tol
                 if status != STATUS_OK or moved:
-                    if a * 0.5 >= opts.min_step and final is not Termination.CLOSED:
-                        a *= 0.5  # a shorter step (also one that was to end on a bound)
+                    if a * STEP_CUT >= opts.min_step and final is not Termination.CLOSED:
+                        a *= STEP_CUT  # a shorter step (also one that was to end on a bound)
                         seg = Segment(coeffs, a, st.s)
                         final = None
                         continue
                     why = (f"the corrected point moved {corr:.3e} from the series, beyond "
-                           f"{1e-2 * a + 1e3 * opts.tol:.3e}" if status == STATUS_OK else
+                           f"{CORRECTION_MAX_MOVE * a + CORRECTION_MOVE_TOL * opts.tol:.3e}"
+                           if status == STATUS_OK else
                            f"Newton did not converge: residual {res:.3e}")
                     self._stop(Termination.CORRECTION_FAILED,
                                f"{Termination.CORRECTION_FAILED.value} at {self.problem.lam_name} "
@@ -536,32 +1050,18 @@ class ANMContinuer:
                        f"{st.U[-1]:.10g} (residual {res0:.3e})")
             return None
         seg = Segment(coeffs, a, st.s, ws.rcond, res0, corr, Ue.copy())
+        return seg, Ue, te, final
+
+    def _advance(self, seg: Segment, Ue, te):
+        """Take the step: store the segment and move the state to its end."""
+        st = self.state
         self.segments.append(seg)
         st.U = Ue
         st.tangent = te
         self._sizes.append(float(np.max(np.abs(Ue))))
-        st.s += a
+        st.s += seg.a_max
         st.step += 1
-        c.steps += 1
-        if final is not None or st.step >= opts.max_steps:
-            # last segment: compare the determinant sign at its end as well
-            if opts.bifurcations != "off" and self._det_sign:
-                _, J = self.problem.jacobian_U(Ue)
-                sign, logdet = np.linalg.slogdet(np.vstack([J, te]))
-                # a sign change over the last step, or an end point that is itself
-                # singular (the determinant collapsed there, e.g. a bound placed
-                # exactly on a bifurcation point)
-                singular_end = logdet - self._rows < min(self._logdet) - 20.0
-                if (sign and sign != self._det_sign) or singular_end:
-                    if self._safe(self._bifurcation_in_last_segment, singular_end):
-                        return seg
-                elif self._safe(self._interior_dip, float(logdet - self._rows)):
-                    return seg
-        if final is not None:
-            self._stop(final)
-        elif st.step >= opts.max_steps:
-            self._stop(Termination.MAX_STEPS)
-        return seg
+        self.counters.steps += 1
 
     def _singular_stop(self, rcond):
         """Stop on a bordered matrix the series could not factor: a singular point
@@ -577,7 +1077,7 @@ class ANMContinuer:
             if np.all(np.isfinite(B)):
                 cols = np.linalg.norm(B, axis=0)
                 S = B.copy()
-                for _ in range(20):  # Ruiz equilibration by row and column max-norms
+                for _ in range(RUIZ_SWEEPS):  # Ruiz equilibration by row and column max-norms
                     r = np.sqrt(np.max(np.abs(S), axis=1))
                     c = np.sqrt(np.max(np.abs(S), axis=0))
                     S /= np.where(r > 0, r, 1.0)[:, None] * np.where(c > 0, c, 1.0)[None, :]
@@ -585,14 +1085,14 @@ class ANMContinuer:
                 scaled_rcond = float(sv[-1] / sv[0]) if sv[0] > 0 else 0.0
         except (TaylorDomainError, np.linalg.LinAlgError):
             pass
-        if not scaled_rcond > 1e-10:
+        if not scaled_rcond > SCALED_RCOND_MIN:
             self._stop(Termination.SINGULAR, f"{Termination.SINGULAR.value} at {lam} (rcond {rcond:.2e})")
             return
         size = self._sizes
-        k = min(len(size) - 1, 10)
+        k = min(len(size) - 1, GROWTH_STEPS)
         grown = (f", max |U| = {size[-1]:.4g}, {size[-1] / size[-1 - k]:.3g} times its value "
                  f"{k} steps before" if k > 0 and size[-1 - k] > 0 else "")
-        runs_off = k > 0 and size[-1] >= max(size) and size[-1] > 2.0 * size[-1 - k]
+        runs_off = k > 0 and size[-1] >= max(size) and size[-1] > RUN_OFF_GROWTH * size[-1 - k]
         self._stop(Termination.BADLY_SCALED,
                    f"{Termination.BADLY_SCALED.value} at {lam}: rcond {rcond:.2e}, but "
                    f"{scaled_rcond:.2e} after equilibration by rows and columns (column norms "
@@ -606,7 +1106,8 @@ class ANMContinuer:
         :data:`RESIDUAL_SAMPLES` of the step (compiled Horner evaluation and the
         compiled order-0 residual); while one of them exceeds
         ``options.residual_tol`` the step is shortened with the truncation model
-        ``|R(U(a'))| ~ C a'^(K+1)`` (by a factor in [0.1, 0.9]). A sample outside
+        ``|R(U(a'))| ~ C a'^(K+1)`` (by a factor in [:data:`RESIDUAL_CUT_MIN`,
+        :data:`RESIDUAL_CUT_MAX`]). A sample outside
         the residual's domain halves the step. Returns the step, or ``None``
         after stopping the branch (``STEP_TOO_SMALL``) when the bound needs a
         step below ``min_step``.
@@ -626,17 +1127,17 @@ class ANMContinuer:
                     r = np.array([probe.residual(U) for U in seg(fr[:-1] * a)])
                     self.counters.residual_evaluations += fr.size - 1
             except TaylorDomainError:
-                a *= 0.5
+                a *= STEP_CUT
                 continue
             if not np.all(np.isfinite(r)):
-                a *= 0.5
+                a *= STEP_CUT
                 continue
             worst = float(np.max(r))
             if worst <= rtol:
                 return a
             over = r > rtol
             g = float(np.min((rtol / r[over]) ** (1.0 / (opts.order + 1))))
-            a *= min(0.9, max(0.1, 0.95 * g))
+            a *= min(RESIDUAL_CUT_MAX, max(RESIDUAL_CUT_MIN, RESIDUAL_SAFETY * g))
             self.counters.residual_shortenings += 1
         self._stop(Termination.STEP_TOO_SMALL,
                    f"{Termination.STEP_TOO_SMALL.value}: the residual bound residual_tol = "
@@ -652,172 +1153,6 @@ class ANMContinuer:
         self._stop(Termination.BIFURCATION,
                    f"{Termination.BIFURCATION.value} at {self.problem.lam_name} = {U[-1]:.12g}")
         return True
-
-    @staticmethod
-    def _safe(fn, *args):
-        """Run a locating routine; a domain error while probing (a polynomial point
-        outside the residual's domain) means nothing is confirmed."""
-        try:
-            return fn(*args)
-        except TaylorDomainError:
-            return False
-
-    def _series_bifurcation(self, coeffs, a_b):
-        """The series point at a singular point at distance ``a_b``: remove the
-        geometric part, look for the point on the cleaned series (determinant sign
-        change or minimum) and record it. Returns ``True`` if the branch stops
-        there, ``(coeffs, a)`` to step over it on the cleaned series, ``None`` if
-        nothing is confirmed."""
-        st = self.state
-        clean = clean_series(coeffs, a_b)
-        seg = Segment(clean, 1.5 * a_b, st.s)
-        # cheap test first: the cleaned series must still describe the branch past
-        # the point (a false alarm, e.g. a complex singularity near a fold, does not)
-        if np.max(np.abs(self.problem.residual_U(seg(seg.a_max)))) > 1e-6:
-            return None
-        ws = _Workspace(self.problem, self.options.order)
-        found = locate_bifurcation(ws, seg, 0.0, seg.a_max)
-        how = "series+determinant sign"
-        if found is None:
-            a, val = locate_dip(self.problem, seg)
-            if val > math.log(1e-9) or not 0.0 < a < seg.a_max:
-                return None
-            found = (seg(a), seg.unit_tangent(a), a, None)
-            how = "series+determinant minimum"
-        U, t, a, near = found
-        if np.max(np.abs(self.problem.residual_U(U))) > 1e3 * self.options.tol:
-            return None
-        for p in self.bifurcations:  # already known
-            if np.max(np.abs(self.problem.wrap(p.U - U))) < 1e-6:
-                return None
-        _, J0 = self.problem.jacobian_U(st.U)
-        an = analyze_point(self.problem, U, scale=float(np.linalg.norm(J0, 2)))
-        if an.kernel_dim < 2:
-            return None
-        info = {"kernel_dim": an.kernel_dim, "singular_values": an.singular_values.tolist(),
-                "detected_by": how, "series_distance": a_b,
-                "residual": float(np.max(np.abs(self.problem.residual_U(U))))}
-        self.bifurcations.append(SpecialPoint(an.kind, st.s + a, U, t, "", info))
-        log.info("%s at %s = %.12g (kernel dim %d, from the series)", an.kind,
-                 self.problem.lam_name, U[-1], an.kernel_dim)
-        if self.options.bifurcations == "stop":
-            if near is None:
-                self.segments.append(Segment(clean, a, st.s, math.nan, 0.0, 0.0, U.copy()))
-            else:
-                a_e, c2, b = near
-                if a_e > 0:
-                    self.segments.append(Segment(clean, a_e, st.s, math.nan, 0.0, 0.0, c2[0].copy()))
-                self.segments.append(Segment(c2, b, st.s + a_e, math.nan, 0.0, 0.0, U.copy()))
-            self.state.step += 1
-            self.counters.steps += 1
-            return self._end_at(U, t, self.segments[-1].s1)
-        self._skip_sign_once = True  # the determinant changes sign over the jump
-        return clean, 1.5 * a_b
-
-    def _interior_dip(self, g_end: float) -> bool:
-        """The bordered determinant is much smaller inside the last segment than at
-        both its ends (an even crossing inside one long step): look for it there."""
-        seg = self.segments[-1]
-        g_start = self._logdet[-2] if len(self._logdet) >= 2 else g_end
-        ws = self._probe
-        vals = np.empty(3)
-        K.bordered_logdets(ws.T, ws.G, *ws.args, ws.out, seg.coeffs,
-                           np.array([0.25, 0.5, 0.75]) * seg.a_max, vals)
-        inner = float(np.min(vals)) - self._rows
-        if not inner < min(g_start, g_end) - 2.3:  # (a nan, a domain error, is not a dip)
-            return False
-        return self._dip(candidates=(-1,))
-
-    def _dip(self, candidates=None) -> bool:
-        """The bordered determinant dipped at the previous step start without a
-        sign change: look for an even crossing in the two segments around it (or
-        in the segments ``candidates``)."""
-        if candidates is None:
-            g0, g1, g2 = self._logdet[-3:]
-            if not (g1 < g0 and g1 <= g2 and g1 < max(g0, g2) - 0.5) or len(self.segments) < 2:
-                return False
-            candidates = (-2, -1)
-        if self.bifurcations and self.bifurcations[-1].s >= self.segments[candidates[0]].s0 - 1e-12:
-            return False  # already found (by the sign change) in these segments
-        best = None
-        for j in candidates:
-            seg = self.segments[j]
-            a, val = locate_dip(self.problem, seg)
-            if best is None or val < best[2]:
-                best = (j, a, val)
-        j, a, val = best
-        if val > math.log(1e-9):
-            return False
-        seg = self.segments[j]
-        U = seg(a)
-        t = seg.unit_tangent(a)
-        _, J0 = self.problem.jacobian_U(seg.start)
-        an = analyze_point(self.problem, U, scale=float(np.linalg.norm(J0, 2)))
-        if an.kernel_dim < 2:
-            return False
-        info = {"kernel_dim": an.kernel_dim, "singular_values": an.singular_values.tolist(),
-                "detected_by": "determinant minimum (even crossing)",
-                "residual": float(np.max(np.abs(self.problem.residual_U(U))))}
-        pt = SpecialPoint(an.kind, seg.s0 + a, U, t, "", info)
-        self.bifurcations.append(pt)
-        log.info("%s at %s = %.12g (kernel dim %d, even crossing)", an.kind,
-                 self.problem.lam_name, U[-1], an.kernel_dim)
-        if self.options.bifurcations != "stop":
-            return False
-        if j == -2:
-            self.segments.pop()
-        last = self.segments.pop()
-        self.segments.append(Segment(last.coeffs, a, last.s0, last.rcond, last.residual_end,
-                                     last.correction, U.copy()))
-        return self._end_at(U, t, last.s0 + a)
-
-    def _bifurcation_in_last_segment(self, singular_end: bool = False) -> bool:
-        """The bordered determinant changed sign over the last segment: locate,
-        classify and record the point; with ``bifurcations='stop'`` cut the
-        branch there. Returns whether the branch stops."""
-        seg = self.segments[-1]
-        ws = _Workspace(self.problem, self.options.order)
-        found = locate_bifurcation(ws, seg, 0.0, seg.a_max)
-        if found is None and singular_end:  # look just past the end, on the series
-            found = locate_bifurcation(ws, replace(seg, a_max=1.02 * seg.a_max), 0.0, 1.02 * seg.a_max)
-            if found is not None and np.max(np.abs(found[0] - seg.end)) > 1e-3 * max(1.0, seg.a_max):
-                found = None  # the root is not at the end point
-        if found is None and singular_end:
-            found = (seg.end.copy(), seg.unit_tangent(seg.a_max), seg.a_max, None)
-        if found is None:  # the sign change is not confirmed on the corrected branch
-            return False
-        U, t, a, near = found
-        _, J0 = self.problem.jacobian_U(seg.start)
-        an = analyze_point(self.problem, U, scale=float(np.linalg.norm(J0, 2)))
-        geo, a_b, _ = series_indicator(seg.coeffs)
-        kind = an.kind if an.kernel_dim >= 2 else "bifurcation (unconfirmed rank)"
-        info = {"kernel_dim": an.kernel_dim, "singular_values": an.singular_values.tolist(),
-                "detected_by": "determinant" + ("+series" if geo and a_b > 0 else ""),
-                "series_distance": a_b if geo else math.nan,
-                "residual": float(np.max(np.abs(self.problem.residual_U(U))))}
-        pt = SpecialPoint(kind, seg.s0 + a, U, t, "", info)
-        known = any(np.max(np.abs(self.problem.wrap(p.U - U))) < 1e-6 for p in self.bifurcations)
-        if known and self.options.bifurcations != "stop":
-            return False  # found already (from the series, before the sign change)
-        self.bifurcations.append(pt)
-        log.info("%s at %s = %.12g (kernel dim %d)", kind, self.problem.lam_name, U[-1], an.kernel_dim)
-        if self.options.bifurcations != "stop":
-            return False
-        if near is None:
-            self.segments[-1] = Segment(seg.coeffs, a, seg.s0, seg.rcond, seg.residual_end,
-                                        seg.correction, U.copy())
-            s_end = seg.s0 + a
-        else:  # cut the step where the re-expansion starts and end on the re-expansion
-            a_e, coeffs, b = near
-            self.segments.pop()
-            if a_e > 0:
-                self.segments.append(Segment(seg.coeffs, a_e, seg.s0, seg.rcond, seg.residual_end,
-                                             seg.correction, coeffs[0].copy()))
-            self.segments.append(Segment(coeffs, b, seg.s0 + a_e, math.nan, 0.0, 0.0, U.copy()))
-            s_end = seg.s0 + a_e + b
-        pt = SpecialPoint(kind, s_end, U, t, "", info)
-        self.bifurcations[-1] = pt
-        return self._end_at(U, t, s_end)
 
     def run(self, callback=None) -> Branch:
         """Iterate to the end and return the :class:`Branch`.
@@ -890,5 +1225,6 @@ def continue_branch(problem: Problem, u0, lam0, direction=1, *, order=20, eps=1e
     return cont.branch(events)
 
 
-__all__ = ["ANMOptions", "ANMContinuer", "ContState", "continue_branch", "initial_tangent",
-           "ConvergenceError", "SingularJacobianError"]
+__all__ = ["ANMOptions", "ANMContinuer", "ContState", "Detection", "Detector", "DipDetector",
+           "SeriesDetector", "SignChangeDetector", "StepContext", "continue_branch",
+           "initial_tangent", "ConvergenceError", "SingularJacobianError"]
