@@ -53,8 +53,49 @@ class Counters:
         return dict(self.__dict__)
 
 
+#: Gauss-Legendre nodes and weights (20 per panel) and panels per segment of the
+#: true arc length quadrature (:meth:`Segment.arc_length`).
 _GAUSS = np.polynomial.legendre.leggauss(20)
 _PANELS = 8
+
+# --- named thresholds of the root finding and refinement on the segments
+
+#: Slack of the test that a pseudo-arc-length lies on the branch, ``[-S_SLACK,
+#: length * (1 + S_SLACK) + S_SLACK]``.
+S_SLACK = 1e-12
+#: Samples per segment of :attr:`Branch.lam_span`.
+LAM_SPAN_SAMPLES = 40
+#: :func:`_poly_roots_in`: roots this far outside ``[0, 1]`` (the scaled step) still count...
+ROOT_MARGIN = 1e-9
+#: ...no root is looked for when ``|p(0)|`` exceeds ``(1 + ROOT_NONE_RTOL)`` times the
+#: sum of the other coefficients' moduli (``p`` cannot vanish on the step)...
+ROOT_NONE_RTOL = 1e-9
+#: ...a root is real when its imaginary part is at most this times ``max(1, |root|)``...
+ROOT_IMAG_RTOL = 1e-7
+#: ...it is polished by this many Newton steps on the scaled polynomial...
+ROOT_POLISH_STEPS = 3
+#: ...and kept when the polynomial there is at most this times its largest coefficient.
+ROOT_RESIDUAL_RTOL = 1e-8
+#: Floor under which a scaled coefficient counts as zero.
+TINY = 1e-300
+#: Two roots closer than this times ``max(1, length)`` are one (:meth:`Branch.at_lam`).
+SAME_S_AT_LAM = 1e-9
+#: Two roots closer than this times ``max(1, length)`` are one (special points).
+SAME_S_ROOTS = 1e-7
+#: Residual tolerance of the Newton corrections of refined points (and of ``at_lam``
+#: with ``refine``), and the iterations allowed to each correction.
+REFINE_TOL = 1e-13
+REFINE_NEWTON = 12
+#: Newton iterations on the re-expanded polynomial's root, stopped at a relative step of
+#: ``REFINE_ROOT_RTOL``; the refinement has converged when the root is within
+#: ``REFINE_TOL`` of the expansion point.
+REFINE_ROOT_ITERATIONS = 30
+REFINE_ROOT_RTOL = 1e-16
+#: A refined point is on the branch when its pseudo-arc-length lies in ``[-SLACK,
+#: length * (1 + SLACK) + SLACK]`` with ``SLACK = REFINE_S_SLACK`` (times ``max(1,
+#: length)`` at the start); a root within ``REFINE_S_SLACK * max(1, length)`` of an end
+#: is an end point (a special point only inside a closed branch).
+REFINE_S_SLACK = 1e-9
 
 
 @dataclass(frozen=True, eq=False)
@@ -186,29 +227,29 @@ class SpecialPoint:
         return d
 
 
-def _poly_roots_in(p, a_max, margin=1e-9):
+def _poly_roots_in(p, a_max, margin=ROOT_MARGIN):
     """Real roots of ``sum_k p[k] a^k`` in ``[0, a_max]`` (scaled to [0, 1])."""
     scale = a_max ** np.arange(p.size)
     q = p * scale
-    if abs(q[0]) > (1.0 + 1e-9) * np.sum(np.abs(q[1:])):
+    if abs(q[0]) > (1.0 + ROOT_NONE_RTOL) * np.sum(np.abs(q[1:])):
         return np.empty(0)  # |p(a) - p(0)| < |p(0)| on the whole interval: no root
-    nz = np.flatnonzero(np.abs(q) > 1e-300)
+    nz = np.flatnonzero(np.abs(q) > TINY)
     if nz.size == 0 or nz[-1] == 0:
         return np.empty(0)
     q = q[: nz[-1] + 1]
     r = np.polynomial.polynomial.polyroots(q)
     mag = np.max(np.abs(q))
-    real = r[np.abs(r.imag) <= 1e-7 * np.maximum(1.0, np.abs(r))].real
+    real = r[np.abs(r.imag) <= ROOT_IMAG_RTOL * np.maximum(1.0, np.abs(r))].real
     real = real[(real >= -margin) & (real <= 1.0 + margin)]
     out = []
     dq = np.polynomial.polynomial.polyder(q)
     for x in np.sort(real):
-        for _ in range(3):  # polish on the scaled polynomial
+        for _ in range(ROOT_POLISH_STEPS):  # polish on the scaled polynomial
             d = np.polynomial.polynomial.polyval(x, dq)
             if d == 0:
                 break
             x -= np.polynomial.polynomial.polyval(x, q) / d
-        if -margin <= x <= 1.0 + margin and abs(np.polynomial.polynomial.polyval(x, q)) <= 1e-8 * mag:
+        if -margin <= x <= 1.0 + margin and abs(np.polynomial.polynomial.polyval(x, q)) <= ROOT_RESIDUAL_RTOL * mag:
             out.append(min(max(x, 0.0), 1.0) * a_max)
     return np.asarray(out)
 
@@ -303,7 +344,7 @@ class Branch:
         if s is None:
             return float(sum(seg.arc_length() for seg in self.segments))
         s = float(s)
-        if not (math.isfinite(s) and -1e-12 <= s <= self.length * (1 + 1e-12) + 1e-12):
+        if not (math.isfinite(s) and -S_SLACK <= s <= self.length * (1 + S_SLACK) + S_SLACK):
             raise InputError(f"`s` must lie in [0, {self.length:.6g}], got {s}")
         total = 0.0
         for seg in self.segments:
@@ -329,7 +370,7 @@ class Branch:
     def lam_span(self) -> tuple[float, float]:
         if not self.segments:
             return (math.nan, math.nan)
-        lam = self(np.linspace(0, self.length, 40 * len(self.segments) + 1))[:, -1]
+        lam = self(np.linspace(0, self.length, LAM_SPAN_SAMPLES * len(self.segments) + 1))[:, -1]
         return float(lam.min()), float(lam.max())
 
     def _locate_s(self, s):
@@ -341,7 +382,8 @@ class Branch:
         if not self.segments:
             raise InputError("the branch has no segments")
         s = np.asarray(s, dtype=float)
-        if np.any(~np.isfinite(s)) or np.any(s < -1e-12) or np.any(s > self.length * (1 + 1e-12) + 1e-12):
+        if np.any(~np.isfinite(s)) or np.any(s < -S_SLACK) \
+                or np.any(s > self.length * (1 + S_SLACK) + S_SLACK):
             raise InputError(f"`s` must lie in [0, {self.length:.6g}], got {s}")
         flat = np.atleast_1d(s)
         idx = self._locate_s(flat)
@@ -390,7 +432,7 @@ class Branch:
             p[0] -= lam
             for a in _poly_roots_in(p, seg.a_max):
                 s = seg.s0 + a
-                if not found or abs(s - found[-1]) > 1e-9 * max(1.0, self.length):
+                if not found or abs(s - found[-1]) > SAME_S_AT_LAM * max(1.0, self.length):
                     found.append(s)
         s_arr = np.asarray(found)
         if s_arr.size == 0:
@@ -401,7 +443,7 @@ class Branch:
             if refine:
                 from .problem import solve
                 for j in range(U.shape[0]):
-                    U[j, :-1] = solve(self.problem, lam, U[j, :-1], tol=1e-13)
+                    U[j, :-1] = solve(self.problem, lam, U[j, :-1], tol=REFINE_TOL)
             u = U[:, :-1]
         return (u, s_arr) if return_s else u
 
@@ -425,31 +467,32 @@ class Branch:
         shift = 0.0
         ok = False
         for _ in range(maxit):
-            ws.correct(U, t, 1e-13, 12)
+            ws.correct(U, t, REFINE_TOL, REFINE_NEWTON)
             coeffs = ws.series(U, t)
             if coeffs is None:
                 break
             p = scalar(coeffs)
             dp = np.polynomial.polynomial.polyder(p)
             a = 0.0
-            for _ in range(30):
+            for _ in range(REFINE_ROOT_ITERATIONS):
                 d = np.polynomial.polynomial.polyval(a, dp)
                 if d == 0:
                     break
                 da = np.polynomial.polynomial.polyval(a, p) / d
                 a -= da
-                if abs(da) <= 1e-16 * max(1.0, abs(a)):
+                if abs(da) <= REFINE_ROOT_RTOL * max(1.0, abs(a)):
                     break
             seg = Segment(coeffs, abs(a), 0.0)
             U = seg(a)
             t = seg.unit_tangent(a)
             shift += a
-            if abs(a) < 1e-13:
+            if abs(a) < REFINE_TOL:
                 ok = True
                 break
-        ws.correct(U, t, 1e-13, 12)
+        ws.correct(U, t, REFINE_TOL, REFINE_NEWTON)
         res = float(np.max(np.abs(self.problem.residual_U(U))))
-        if not (-1e-9 * max(1.0, self.length) <= s + shift <= self.length * (1 + 1e-9) + 1e-9):
+        if not (-REFINE_S_SLACK * max(1.0, self.length) <= s + shift
+                <= self.length * (1 + REFINE_S_SLACK) + REFINE_S_SLACK):
             ok = None  # the refinement left the branch: not a point of this branch
         return U, t, s + shift, ok, res
 
@@ -459,7 +502,7 @@ class Branch:
         for seg in self.segments:
             for a in _poly_roots_in(scalar(seg.coeffs), seg.a_max):
                 s = seg.s0 + a
-                if not found or abs(s - found[-1]) > 1e-7 * max(1.0, self.length):
+                if not found or abs(s - found[-1]) > SAME_S_ROOTS * max(1.0, self.length):
                     found.append(s)
         return found
 
@@ -480,7 +523,7 @@ class Branch:
         self.rejected = [q for q in self.rejected if q.label != self.names[component]
                          or q.kind != kind + " candidate"]
         closed = self.termination is Termination.CLOSED
-        tiny = 1e-9 * max(1.0, self.length)
+        tiny = REFINE_S_SLACK * max(1.0, self.length)
         for s in self._roots(dcomp):
             # a root at an end point is a special point only on a closed branch
             # (where the start is an interior point), and is counted once

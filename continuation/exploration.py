@@ -10,9 +10,9 @@ from dataclasses import replace
 import numpy as np
 
 from ._workspace import _Workspace
-from .anm import ANMContinuer, ANMOptions, initial_tangent
+from .anm import START_TOL, ANMContinuer, ANMOptions, initial_tangent
 from .bifurcation import analyze_point, bifurcation_tangents, start_on_ray
-from .branch import Branch, Segment, SpecialPoint, Termination
+from .branch import Branch, Segment, Termination
 from .diagram import Diagram
 from .errors import ConvergenceError, SingularJacobianError
 from .exploration_singular import (explore_singular, is_singular_start, lam_window, reduce_lam,
@@ -23,6 +23,13 @@ from ..errors import InputError, InputTypeError
 log = logging.getLogger("flexkin.continuation")
 
 _BIF_KINDS = ("simple bifurcation", "multiple bifurcation", "bifurcation (unconfirmed rank)")
+
+#: A branch is started along a tangent ray at the distance ``delta`` divided by each of
+#: these in turn, until Newton puts the predicted point back onto ``R = 0``.
+RAY_START_DIVISORS = (1, 10, 100)
+#: Relative rank tolerance of the singular-start test when Newton at the start failed
+#: (the start is then only a guess, not a solution).
+GUESS_SINGULAR_RTOL = 1e-4
 
 
 def _connector(P, ray, U_s, t_s):
@@ -150,12 +157,12 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
         raise InputError(f"`lam0` = {float(lam0)!r} is outside `lam_range` = {opts.lam_range!r}")
     if singular == "auto":
         try:
-            u_s = solve(problem, lam0, u0, tol=min(opts.tol, 1e-12))
+            u_s = solve(problem, lam0, u0, tol=min(opts.tol, START_TOL))
             U_s = np.append(u_s, float(lam0))
             singular = is_singular_start(problem, U_s) and singular_along(problem, U_s)
         except (SingularJacobianError, ConvergenceError):
             U_g = np.append(np.asarray(u0, float), float(lam0))
-            singular = is_singular_start(problem, U_g, rtol=1e-4) and singular_along(problem, U_g)
+            singular = is_singular_start(problem, U_g, rtol=GUESS_SINGULAR_RTOL) and singular_along(problem, U_g)
             if not singular:
                 raise
     if singular:
@@ -167,7 +174,7 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
     trace_range, ref = lam_window(opts.lam_range, period, float(lam0))
     if trace_range != opts.lam_range:
         opts = replace(opts, lam_range=trace_range)
-    u0 = solve(problem, lam0, u0, tol=min(opts.tol, 1e-12))
+    u0 = solve(problem, lam0, u0, tol=min(opts.tol, START_TOL))
     U0 = np.append(u0, float(lam0))
     dg = Diagram(problem.names, problem, meta={
         "problem": problem.name, "params": dict(problem.params), "options": opts.as_dict(),
@@ -205,7 +212,7 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
                 P.info.setdefault("rays_outside_window", []).append(ray_idx)
                 continue
             U_s = None
-            for d in (delta, delta / 10, delta / 100):
+            for d in (delta / k for k in RAY_START_DIVISORS):
                 U_try, ok = start_on_ray(ws, P.U, t, d)
                 if ok:
                     U_s = U_try
@@ -214,7 +221,8 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
                 P.explored[ray_idx] = -1
                 failures.append(_failure(P, ray_idx, (
                     f"Newton's method did not put the point predicted at distance {delta:g} "
-                    f"(and {delta / 10:g}, {delta / 100:g}) along the ray back onto R = 0")))
+                    f"(and {', '.join(f'{delta / k:g}' for k in RAY_START_DIVISORS[1:])}) along "
+                    "the ray back onto R = 0")))
                 log.warning("could not leave point %d along ray %d", pid, ray_idx)
                 continue
         else:

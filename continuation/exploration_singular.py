@@ -55,6 +55,34 @@ log = logging.getLogger("flexkin.continuation")
 CROSSING = "crossing of singular curves"
 """Kind of the diagram points where two (or more) curves of singular points cross."""
 
+#: Largest ``|mu|`` (the extended system's distance to ``R = 0``) of a point that counts
+#: as a solution of ``R = 0`` (not a singular point off the solution set).
+MU_TOL = 1e-8
+#: :func:`singular_along`: rank tolerance of the test at ``U`` itself, number of fixed
+#: nudges of the probe starts (at a crossing), and the largest distance, in units of
+#: ``h``, of a probe point from ``U``.
+ALONG_START_RTOL = 1e-4
+ALONG_NUDGES = 3
+ALONG_MAX_DISTANCE = 100
+#: A window covers a period when it is at least ``(1 - PERIOD_RTOL)`` periods long.
+PERIOD_RTOL = 1e-12
+#: Rank tolerance of the analyses at a located crossing (original and extended system).
+CROSSING_RTOL = 1e-7
+#: A point put back onto a singular curve from a ray is accepted within this many
+#: ``delta`` of the point the ray leaves.
+RAY_MAX_DISTANCE = 10
+#: Gaps between a crossing and the end of a piece: up to ``SNAP_GAP`` the piece's end is
+#: moved onto the point (its coefficients adjusted), up to ``BRIDGE_DELTAS * delta`` a
+#: Hermite bridge joins them; crossings within ``BRIDGE_DELTAS * delta`` of a cut count.
+SNAP_GAP = 1e-6
+BRIDGE_DELTAS = 20.0
+#: Relative distance (times ``max(1, length)``) under which a crossing is on a curve's end.
+END_NODE_RTOL = 1e-9
+#: Margin of the traced window beyond the window's ends: ``max(MARGIN_DELTAS * delta,
+#: MARGIN_FRACTION * width)``.
+MARGIN_DELTAS = 50.0
+MARGIN_FRACTION = 1e-3
+
 
 def is_singular_start(problem: Problem, U, rtol: float = 1e-8) -> bool:
     """Whether ``U`` looks like a point of a curve of singular points:
@@ -88,13 +116,13 @@ def singular_along(problem: Problem, U, *, h: float = 1e-2, rtol: float = 1e-6) 
     bool
     """
     U = np.asarray(U, dtype=float).reshape(-1)
-    if not is_singular_start(problem, U, rtol=1e-4):
+    if not is_singular_start(problem, U, rtol=ALONG_START_RTOL):
         return False
     n = problem.n
     # At a crossing of singular curves the kernel is two-dimensional and the extended system
     # built at ``u`` itself is singular: then start the probe Newton from ``u`` nudged along a
     # few fixed directions (deterministic), where the kernel is one-dimensional again.
-    nudges = [np.zeros(n)] + [h * np.cos(np.arange(n) * (k + 1) + k) for k in range(3)]
+    nudges = [np.zeros(n)] + [h * np.cos(np.arange(n) * (k + 1) + k) for k in range(ALONG_NUDGES)]
     for lam in (U[-1] - h, U[-1] + h):
         s = None
         for du in nudges:
@@ -105,7 +133,7 @@ def singular_along(problem: Problem, U, *, h: float = 1e-2, rtol: float = 1e-6) 
                 continue
         if s is None:
             return False
-        if abs(s.mu) > 1e-8 or np.max(np.abs(problem.wrap(s.U - U)[:n])) > 100 * h:
+        if abs(s.mu) > MU_TOL or np.max(np.abs(problem.wrap(s.U - U)[:n])) > ALONG_MAX_DISTANCE * h:
             return False
         if not is_singular_start(problem, s.U, rtol=rtol):
             return False
@@ -144,13 +172,13 @@ def lam_window(lam_range, period: float, lam0: float | None = None):
         lo, hi = -math.inf, math.inf
     else:
         lo, hi = (float(x) for x in lam_range)
-    if not (period > 0 and hi - lo >= period * (1.0 - 1e-12)):
+    if not (period > 0 and hi - lo >= period * (1.0 - PERIOD_RTOL)):
         return (None if lam_range is None else (lo, hi)), None
     x = 0.0 if lam0 is None else float(lam0)
     if math.isfinite(lo):
         k = max(math.floor((x - lo) / period), 0) if lam0 is not None else 0
         if math.isfinite(hi):
-            k = min(k, max(math.floor((hi - lo) / period * (1.0 + 1e-12)) - 1, 0))
+            k = min(k, max(math.floor((hi - lo) / period * (1.0 + PERIOD_RTOL)) - 1, 0))
         return None, lo + k * period
     if math.isfinite(hi):
         k = max(math.floor((hi - x) / period), 0) if lam0 is not None else 0
@@ -243,14 +271,14 @@ def _classify_crossing(problem: Problem, U, curve, s):
     of the curve: its kernel dimension at the curve's extended state there.
     """
     n = problem.n
-    an = analyze_point(problem, U, rtol=1e-7)
-    ka = kernel_analysis(problem, U, rtol=1e-7)
+    an = analyze_point(problem, U, rtol=CROSSING_RTOL)
+    ka = kernel_analysis(problem, U, rtol=CROSSING_RTOL)
     piece, loc = _piece_at(curve, s)
     b = curve.branches[piece]
     Xe = b(loc)
     Xe[:n] = U[:n]
     Xe[-1] = U[-1]
-    ane = analyze_point(b.problem, Xe, rtol=1e-7)
+    ane = analyze_point(b.problem, Xe, rtol=CROSSING_RTOL)
     corank_u = n - ka.rank_u
     kind = CROSSING if corank_u >= 2 else "singular point (corank 1, unconfirmed crossing)"
     info = {
@@ -336,7 +364,7 @@ class _Explorer:
                 self.fail(P, j, f"Newton's method on the extended system from the point "
                                 f"predicted at distance {self.delta:g} along the ray failed: {e}")
                 continue
-            if abs(s.mu) > 1e-8 or np.max(np.abs(wrap(s.U - P.U))) > 10 * self.delta:
+            if abs(s.mu) > MU_TOL or np.max(np.abs(wrap(s.U - P.U))) > RAY_MAX_DISTANCE * self.delta:
                 self.fail(P, j, f"Newton's method on the extended system from the point "
                                 f"predicted along the ray converged elsewhere (mu = {s.mu:.2e})")
                 continue
@@ -365,14 +393,14 @@ class _Explorer:
             first = segs[0]
             d = wrap(self.dg.points[ia].U - first.start[cols])
             gap = float(np.max(np.abs(d)))
-            if 0.0 < gap <= 1e-6:
+            if 0.0 < gap <= SNAP_GAP:
                 c = first.coeffs.copy()
                 h = first.a_max
                 c[0, cols] += d
                 c[1, cols] -= 2.0 * d / h
                 c[2, cols] += d / (h * h)
                 segs[0] = replace(first, coeffs=c)
-            elif 1e-6 < gap <= 20.0 * self.delta:
+            elif SNAP_GAP < gap <= BRIDGE_DELTAS * self.delta:
                 t = first.unit_tangent(0.0)
                 XP = first.start.copy()
                 XP[cols] += d
@@ -385,7 +413,7 @@ class _Explorer:
             h = last.a_max
             d = wrap(self.dg.points[ib].U - last(h)[cols])
             gap = float(np.max(np.abs(d)))
-            if 0.0 < gap <= 1e-6:
+            if 0.0 < gap <= SNAP_GAP:
                 c = last.coeffs.copy()
                 c[2, cols] += d / (h * h)
                 end = None if last.end is None else last.end.copy()
@@ -406,7 +434,7 @@ class _Explorer:
         L = curve.length
         new_points = []
         nodes = []
-        near = 20.0 * self.delta
+        near = BRIDGE_DELTAS * self.delta
         cut, exit_term = L, None
         if not curve.closed and self.window is not None and L > 0.0:
             # the curve is traced a little beyond the window (so that a crossing on
@@ -425,7 +453,7 @@ class _Explorer:
                 new_points.append(P)
             nodes.append((min(float(x["s"]), cut), P.id))
         end_node = None
-        if nodes and cut - nodes[-1][0] <= 1e-9 * max(1.0, L) and not curve.closed:
+        if nodes and cut - nodes[-1][0] <= END_NODE_RTOL * max(1.0, L) and not curve.closed:
             end_node = nodes.pop()[1]  # a crossing on the window's end ends the curve
         if curve.closed:
             if from_start:
@@ -607,7 +635,7 @@ def explore_singular(problem: Problem, u0, lam0, *, max_curves: int = 64, delta:
     period = float(problem.periods[-1])
     trace_range, ref = lam_window(lam_range, period, float(lam0))
     sol = solve_singular(problem, float(lam0), u0, presolve=20)
-    if abs(sol.mu) > 1e-8:
+    if abs(sol.mu) > MU_TOL:
         raise ConvergenceError(
             f"explore_singular: the start at {problem.lam_name} = {float(lam0):g}", abs(sol.mu),
             sol.iterations, math.nan,
@@ -622,7 +650,8 @@ def explore_singular(problem: Problem, u0, lam0, *, max_curves: int = 64, delta:
     traced = trace_range
     if trace_range is not None:  # a margin beyond the window's ends (see add_curve)
         lo, hi = trace_range
-        m = max(50.0 * delta, 1e-3 * (hi - lo)) if math.isfinite(hi - lo) else 50.0 * delta
+        m = (max(MARGIN_DELTAS * delta, MARGIN_FRACTION * (hi - lo)) if math.isfinite(hi - lo)
+             else MARGIN_DELTAS * delta)
         traced = (lo - m, hi + m)
     kw = dict(order=order, eps=eps, tol=tol, max_steps=max_steps, correct_start=False,
               lam_range=traced, box=box, **options)
