@@ -704,6 +704,19 @@ class ANMContinuer:
         bifurcation); default the null vector of the Jacobian.
     correct_start : bool
         Correct the start point by Newton at fixed ``lam0`` (default).
+
+    Attributes
+    ----------
+    state : ContState
+        The explicit state between steps.
+    segments : list of Segment
+        The segments taken so far.
+    bifurcations : list of SpecialPoint
+        The bifurcation points the detectors recorded.
+    detectors : list of Detector
+        The bifurcation detectors the steps call, in order (:func:`_detectors`:
+        none with ``bifurcations="off"``); a detector may be replaced or wrapped
+        before the first step.
     """
 
     def __init__(self, problem: Problem, u0, lam0, direction=1, options: ANMOptions | None = None,
