@@ -25,16 +25,15 @@ from __future__ import annotations
 import logging
 import math
 import numbers
-from dataclasses import asdict, dataclass, replace
-from typing import Protocol
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from . import _kernels as K
 from ._workspace import STATUS_NOT_CONVERGED, STATUS_OK, STATUS_SINGULAR, _Workspace
-from .bifurcation import (analyze_point, bordered_det_sign, clean_series, locate_bifurcation,
-                          locate_dip, series_indicator)
+from .bifurcation import bordered_det_sign
 from .branch import Branch, Counters, Segment, SpecialPoint, Termination
+from .detectors import (Detection, Detector, DipDetector, SeriesDetector,  # noqa: F401
+                        SINGULAR_END_DROP, SignChangeDetector, StepContext, default_detectors)
 from .errors import ConvergenceError, SingularJacobianError, TaylorDomainError
 from .problem import Problem, solve
 from ..errors import InputError, InputTypeError
@@ -319,350 +318,6 @@ class ContState:
     message: str = ""
 
 
-# --- bifurcation detectors ---------------------------------------------------------------
-#
-# Three detectors watch the steps for bifurcation points (each locates, classifies and
-# records the points it confirms; see :class:`Detector`). They run when
-# ``options.bifurcations`` is "record" or "stop" and none runs when it is "off".
-
-#: The series detector looks at singular points the series points at within this many
-#: step lengths ``a*`` ahead.
-SERIES_LOOKAHEAD = 2.0
-#: The cleaned series is used up to this many times the distance ``a_b`` of the singular
-#: point it points at (the step over the point ends there).
-SERIES_REACH = 1.5
-#: Largest residual max-norm at the end of the cleaned series for it to describe the
-#: branch past the point (else a false alarm, e.g. a complex singularity near a fold).
-CLEAN_SERIES_RTOL = 1e-6
-#: A minimum of the bordered determinant counts as an even crossing (a bifurcation
-#: without a sign change) when its log-modulus, relative to the segment start, is below
-#: this (a drop by nine orders of magnitude).
-DIP_LOGDET_MAX = math.log(1e-9)
-#: A located point is kept when its residual max-norm is at most this times ``tol``.
-LOCATED_RESIDUAL_FACTOR = 1e3
-#: Max-norm distance (modulo the periods) under which a point is one already recorded.
-SAME_POINT_TOL = 1e-6
-#: Fractions of the last segment at which its interior is probed for a determinant dip.
-DIP_SAMPLES = np.array([0.25, 0.5, 0.75])
-#: An interior dip: the smallest probed log-modulus is below both ends' by more than this
-#: (about log 10: a tenth of the smaller end value).
-INTERIOR_DIP_DROP = 2.3
-#: A dip at the previous step start: its log-modulus is below the larger of its two
-#: neighbours by more than this.
-STEP_DIP_DROP = 0.5
-#: Slack (in pseudo-arc-length) of the test "this dip was found already by the sign change".
-FOUND_S_TOL = 1e-12
-#: At a singular branch end the sign change is also looked for this far past the end
-#: (as a fraction of the last step)...
-END_LOOKAHEAD = 1.02
-#: ...and a root found there is the end point when it lies within this times
-#: ``max(1, a)`` of it.
-END_ROOT_TOL = 1e-3
-#: The branch end is itself singular when the determinant's log-modulus there is below
-#: the smallest one at the step starts by more than this (about nine orders of magnitude).
-SINGULAR_END_DROP = 20.0
-
-
-@dataclass
-class StepContext:
-    """What the detectors see of one step.
-
-    ``phase`` says when they are called: ``"start"`` (the bordered matrix of the
-    series at the step start is factored; ``sign`` and ``logdet`` are its
-    determinant's), ``"series"`` (the series ``coeffs`` and its step length ``a``
-    are known, nothing is taken yet) or ``"end"`` (the last segment of the
-    branch was taken; ``sign`` and ``logdet`` are the determinant's at its end).
-    ``logdet`` is relative to the row norms at the branch start.
-    ``sign_changed`` says whether the sign differs from the one recorded at the
-    previous step start (over a segment of the branch), ``singular_end``
-    (``"end"`` only) whether the determinant collapsed at the branch end.
-    """
-
-    phase: str
-    sign: int = 0
-    logdet: float = math.nan
-    sign_changed: bool = False
-    singular_end: bool = False
-    coeffs: np.ndarray | None = None
-    a: float = math.nan
-
-
-@dataclass(frozen=True)
-class Detection:
-    """What a detector did with a confirmed bifurcation point: the branch stops there
-    (``stop``, the segments already cut at the point), or the step goes over it on the
-    series ``step_over = (coeffs, a)``."""
-
-    stop: bool = False
-    step_over: tuple | None = None
-
-
-class Detector(Protocol):
-    """A bifurcation detector: :meth:`observe` looks at one phase of a step, locates,
-    classifies and records (in ``continuer.bifurcations``) the points it confirms, and
-    returns a :class:`Detection` when that changes the step, else ``None``. A
-    :class:`~continuation.errors.TaylorDomainError` while probing means nothing is
-    confirmed."""
-
-    name: str
-
-    def observe(self, ctx: StepContext) -> Detection | None:
-        ...
-
-
-class _DetectorBase:
-    """Access to the continuer whose steps a detector watches."""
-
-    name = ""
-
-    def __init__(self, cont: ANMContinuer):
-        self.cont = cont
-
-    def _known(self, U) -> bool:
-        wrap = self.cont.problem.wrap
-        return any(np.max(np.abs(wrap(p.U - U))) < SAME_POINT_TOL for p in self.cont.bifurcations)
-
-
-class SeriesDetector(_DetectorBase):
-    """Power-series analysis: the last coefficients of the series form a geometric
-    progression (ratio ``a_b``) pointing at a singular point within
-    :data:`SERIES_LOOKAHEAD` step lengths ahead. Phase ``"series"``."""
-
-    name = "series"
-
-    def observe(self, ctx: StepContext) -> Detection | None:
-        if ctx.phase != "series":
-            return None
-        geo, a_b, _ = series_indicator(ctx.coeffs)
-        if not (geo and 0.0 < a_b <= SERIES_LOOKAHEAD * ctx.a):
-            return None
-        try:
-            done = self._series_bifurcation(ctx.coeffs, a_b)
-        except TaylorDomainError:  # the cleaned series left the residual's domain
-            done = None
-        if done is True:
-            return Detection(stop=True)
-        if done is not None:  # step over the point on the cleaned series
-            return Detection(step_over=done)
-        return None
-
-    def _series_bifurcation(self, coeffs, a_b):
-        """The series point at a singular point at distance ``a_b``: remove the
-        geometric part, look for the point on the cleaned series (determinant sign
-        change or minimum) and record it. Returns ``True`` if the branch stops
-        there, ``(coeffs, a)`` to step over it on the cleaned series, ``None`` if
-        nothing is confirmed."""
-        cont = self.cont
-        st = cont.state
-        clean = clean_series(coeffs, a_b)
-        seg = Segment(clean, SERIES_REACH * a_b, st.s)
-        # cheap test first: the cleaned series must still describe the branch past
-        # the point (a false alarm, e.g. a complex singularity near a fold, does not)
-        if np.max(np.abs(cont.problem.residual_U(seg(seg.a_max)))) > CLEAN_SERIES_RTOL:
-            return None
-        ws = _Workspace(cont.problem, cont.options.order)
-        found = locate_bifurcation(ws, seg, 0.0, seg.a_max)
-        how = "series+determinant sign"
-        if found is None:
-            a, val = locate_dip(cont.problem, seg)
-            if val > DIP_LOGDET_MAX or not 0.0 < a < seg.a_max:
-                return None
-            found = (seg(a), seg.unit_tangent(a), a, None)
-            how = "series+determinant minimum"
-        U, t, a, near = found
-        if np.max(np.abs(cont.problem.residual_U(U))) > LOCATED_RESIDUAL_FACTOR * cont.options.tol:
-            return None
-        if self._known(U):
-            return None
-        _, J0 = cont.problem.jacobian_U(st.U)
-        an = analyze_point(cont.problem, U, scale=float(np.linalg.norm(J0, 2)))
-        if an.kernel_dim < 2:
-            return None
-        info = {"kernel_dim": an.kernel_dim, "singular_values": an.singular_values.tolist(),
-                "detected_by": how, "series_distance": a_b,
-                "residual": float(np.max(np.abs(cont.problem.residual_U(U))))}
-        cont.bifurcations.append(SpecialPoint(an.kind, st.s + a, U, t, "", info))
-        log.info("%s at %s = %.12g (kernel dim %d, from the series)", an.kind,
-                 cont.problem.lam_name, U[-1], an.kernel_dim)
-        if cont.options.bifurcations == "stop":
-            if near is None:
-                cont.segments.append(Segment(clean, a, st.s, math.nan, 0.0, 0.0, U.copy()))
-            else:
-                a_e, c2, b = near
-                if a_e > 0:
-                    cont.segments.append(Segment(clean, a_e, st.s, math.nan, 0.0, 0.0, c2[0].copy()))
-                cont.segments.append(Segment(c2, b, st.s + a_e, math.nan, 0.0, 0.0, U.copy()))
-            cont.state.step += 1
-            cont.counters.steps += 1
-            return cont._end_at(U, t, cont.segments[-1].s1)
-        return clean, SERIES_REACH * a_b
-
-
-class SignChangeDetector(_DetectorBase):
-    """Sign change of the bordered determinant over the last segment (phase
-    ``"start"`` of the next step, or ``"end"`` after the last segment, where an end
-    point that is itself singular counts too): located on the segment, classified
-    and recorded; with ``bifurcations='stop'`` the branch is cut there."""
-
-    name = "determinant sign"
-
-    def observe(self, ctx: StepContext) -> Detection | None:
-        if ctx.phase == "start" and ctx.sign_changed:
-            stop = _safe(self._bifurcation_in_last_segment)
-        elif ctx.phase == "end" and (ctx.sign_changed or ctx.singular_end):
-            stop = _safe(self._bifurcation_in_last_segment, ctx.singular_end)
-        else:
-            return None
-        return Detection(stop=True) if stop else None
-
-    def _bifurcation_in_last_segment(self, singular_end: bool = False) -> bool:
-        """The bordered determinant changed sign over the last segment: locate,
-        classify and record the point; with ``bifurcations='stop'`` cut the
-        branch there. Returns whether the branch stops."""
-        cont = self.cont
-        seg = cont.segments[-1]
-        ws = _Workspace(cont.problem, cont.options.order)
-        found = locate_bifurcation(ws, seg, 0.0, seg.a_max)
-        if found is None and singular_end:  # look just past the end, on the series
-            found = locate_bifurcation(ws, replace(seg, a_max=END_LOOKAHEAD * seg.a_max), 0.0,
-                                       END_LOOKAHEAD * seg.a_max)
-            if found is not None and \
-                    np.max(np.abs(found[0] - seg.end)) > END_ROOT_TOL * max(1.0, seg.a_max):
-                found = None  # the root is not at the end point
-        if found is None and singular_end:
-            found = (seg.end.copy(), seg.unit_tangent(seg.a_max), seg.a_max, None)
-        if found is None:  # the sign change is not confirmed on the corrected branch
-            return False
-        U, t, a, near = found
-        _, J0 = cont.problem.jacobian_U(seg.start)
-        an = analyze_point(cont.problem, U, scale=float(np.linalg.norm(J0, 2)))
-        geo, a_b, _ = series_indicator(seg.coeffs)
-        kind = an.kind if an.kernel_dim >= 2 else "bifurcation (unconfirmed rank)"
-        info = {"kernel_dim": an.kernel_dim, "singular_values": an.singular_values.tolist(),
-                "detected_by": "determinant" + ("+series" if geo and a_b > 0 else ""),
-                "series_distance": a_b if geo else math.nan,
-                "residual": float(np.max(np.abs(cont.problem.residual_U(U))))}
-        pt = SpecialPoint(kind, seg.s0 + a, U, t, "", info)
-        known = self._known(U)
-        if known and cont.options.bifurcations != "stop":
-            return False  # found already (from the series, before the sign change)
-        cont.bifurcations.append(pt)
-        log.info("%s at %s = %.12g (kernel dim %d)", kind, cont.problem.lam_name, U[-1], an.kernel_dim)
-        if cont.options.bifurcations != "stop":
-            return False
-        if near is None:
-            cont.segments[-1] = Segment(seg.coeffs, a, seg.s0, seg.rcond, seg.residual_end,
-                                        seg.correction, U.copy())
-            s_end = seg.s0 + a
-        else:  # cut the step where the re-expansion starts and end on the re-expansion
-            a_e, coeffs, b = near
-            cont.segments.pop()
-            if a_e > 0:
-                cont.segments.append(Segment(seg.coeffs, a_e, seg.s0, seg.rcond, seg.residual_end,
-                                             seg.correction, coeffs[0].copy()))
-            cont.segments.append(Segment(coeffs, b, seg.s0 + a_e, math.nan, 0.0, 0.0, U.copy()))
-            s_end = seg.s0 + a_e + b
-        pt = SpecialPoint(kind, s_end, U, t, "", info)
-        cont.bifurcations[-1] = pt
-        return cont._end_at(U, t, s_end)
-
-
-class DipDetector(_DetectorBase):
-    """Even crossings (a bifurcation without a sign change): the bordered
-    determinant dips without changing sign, at the previous step start (phase
-    ``"start"``) or inside the last segment (``"start"`` and ``"end"``). Looked for
-    only where the sign did not change."""
-
-    name = "determinant minimum"
-
-    def observe(self, ctx: StepContext) -> Detection | None:
-        cont = self.cont
-        if ctx.phase == "start" and not ctx.sign_changed:
-            if len(cont._logdet) >= 3 and _safe(self._dip):
-                return Detection(stop=True)
-            if cont.segments and _safe(self._interior_dip, ctx.logdet):
-                return Detection(stop=True)
-        elif ctx.phase == "end" and not (ctx.sign_changed or ctx.singular_end):
-            if _safe(self._interior_dip, ctx.logdet):
-                return Detection(stop=True)
-        return None
-
-    def _interior_dip(self, g_end: float) -> bool:
-        """The bordered determinant is much smaller inside the last segment than at
-        both its ends (an even crossing inside one long step): look for it there."""
-        cont = self.cont
-        seg = cont.segments[-1]
-        g_start = cont._logdet[-2] if len(cont._logdet) >= 2 else g_end
-        ws = cont._probe
-        vals = np.empty(DIP_SAMPLES.size)
-        K.bordered_logdets(ws.T, ws.G, *ws.args, ws.out, seg.coeffs, DIP_SAMPLES * seg.a_max, vals)
-        inner = float(np.min(vals)) - cont._rows
-        if not inner < min(g_start, g_end) - INTERIOR_DIP_DROP:  # (a nan, a domain error, is not a dip)
-            return False
-        return self._dip(candidates=(-1,))
-
-    def _dip(self, candidates=None) -> bool:
-        """The bordered determinant dipped at the previous step start without a
-        sign change: look for an even crossing in the two segments around it (or
-        in the segments ``candidates``)."""
-        cont = self.cont
-        if candidates is None:
-            g0, g1, g2 = cont._logdet[-3:]
-            if not (g1 < g0 and g1 <= g2 and g1 < max(g0, g2) - STEP_DIP_DROP) or len(cont.segments) < 2:
-                return False
-            candidates = (-2, -1)
-        if cont.bifurcations and \
-                cont.bifurcations[-1].s >= cont.segments[candidates[0]].s0 - FOUND_S_TOL:
-            return False  # already found (by the sign change) in these segments
-        best = None
-        for j in candidates:
-            seg = cont.segments[j]
-            a, val = locate_dip(cont.problem, seg)
-            if best is None or val < best[2]:
-                best = (j, a, val)
-        j, a, val = best
-        if val > DIP_LOGDET_MAX:
-            return False
-        seg = cont.segments[j]
-        U = seg(a)
-        t = seg.unit_tangent(a)
-        _, J0 = cont.problem.jacobian_U(seg.start)
-        an = analyze_point(cont.problem, U, scale=float(np.linalg.norm(J0, 2)))
-        if an.kernel_dim < 2:
-            return False
-        info = {"kernel_dim": an.kernel_dim, "singular_values": an.singular_values.tolist(),
-                "detected_by": "determinant minimum (even crossing)",
-                "residual": float(np.max(np.abs(cont.problem.residual_U(U))))}
-        pt = SpecialPoint(an.kind, seg.s0 + a, U, t, "", info)
-        cont.bifurcations.append(pt)
-        log.info("%s at %s = %.12g (kernel dim %d, even crossing)", an.kind,
-                 cont.problem.lam_name, U[-1], an.kernel_dim)
-        if cont.options.bifurcations != "stop":
-            return False
-        if j == -2:
-            cont.segments.pop()
-        last = cont.segments.pop()
-        cont.segments.append(Segment(last.coeffs, a, last.s0, last.rcond, last.residual_end,
-                                     last.correction, U.copy()))
-        return cont._end_at(U, t, last.s0 + a)
-
-
-def _safe(fn, *args):
-    """Run a locating routine; a domain error while probing (a polynomial point
-    outside the residual's domain) means nothing is confirmed."""
-    try:
-        return fn(*args)
-    except TaylorDomainError:
-        return False
-
-
-def _detectors(cont: ANMContinuer) -> list:
-    """The detectors that ``cont.options`` selects, in the order they run."""
-    if cont.options.bifurcations == "off":
-        return []
-    return [SignChangeDetector(cont), DipDetector(cont), SeriesDetector(cont)]
-
-
 # --- the continuer -------------------------------------------------------------------------
 
 @dataclass
@@ -714,7 +369,7 @@ class ANMContinuer:
     bifurcations : list of SpecialPoint
         The bifurcation points the detectors recorded.
     detectors : list of Detector
-        The bifurcation detectors the steps call, in order (:func:`_detectors`:
+        The bifurcation detectors the steps call, in order (:func:`~continuation.detectors.default_detectors`:
         none with ``bifurcations="off"``); a detector may be replaced or wrapped
         before the first step.
     """
@@ -749,7 +404,7 @@ class ANMContinuer:
             raise InputError(f"`box` bounds must have n = {problem.n} entries, got {len(opts.box[0])}")
         self._box = None if opts.box is None else (np.asarray(opts.box[0]), np.asarray(opts.box[1]))
         self.bifurcations: list[SpecialPoint] = []
-        self.detectors: list[Detector] = _detectors(self)
+        self.detectors: list[Detector] = default_detectors(self)
         self._det_sign = 0
         self._logdet: list[float] = []  # log|det| of the bordered matrix at step starts,
         self._rows = None                # relative to its row norms at the branch start

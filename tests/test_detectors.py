@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from flexkin.continuation import ANMContinuer, ANMOptions, Problem, Termination
-from flexkin.continuation.anm import (Detection, Detector, DipDetector, SeriesDetector,
-                                      SignChangeDetector, StepContext)
+from flexkin.continuation.detectors import (Detection, Detector, DipDetector, SeriesDetector,
+                                            SignChangeDetector, StepContext)
 
 
 def pitchfork():
