@@ -96,7 +96,7 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
         and the parameter of every point is reduced into the reference period
         ``[lo, lo + period)`` (of a wider window, the period that holds
         ``lam0``; ``[0, period)`` when unbounded and ``0 <= lam0 < period``;
-        :func:`~continuation.explore_singular.lam_window`). ``lam0`` must lie
+        :func:`~continuation.exploration_singular.lam_window`). ``lam0`` must lie
         in the window.
     box : (lower, upper), optional
         Bounds on the state (``n`` entries each); branches stop there.
@@ -114,12 +114,12 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
     singular : {"auto", True, False}
         Whether the start lies on a curve of singular points (every solution
         singular, as on the 3-US circle path of the paper's Section 4.3); such
-        a diagram is built by :func:`continuation.explore_singular.explore_singular`
+        a diagram is built by :func:`continuation.exploration_singular.explore_singular`
         on the extended system. ``"auto"`` decides from the start point: Newton
         at fixed ``lam0`` fails on a singular ``R_u``, or ``[R_u R_lam]`` is
         rank-deficient there, and at the points of the singular curve at
         ``lam0 +- 1e-2`` as well
-        (:func:`~continuation.explore_singular.singular_along`; an isolated
+        (:func:`~continuation.exploration_singular.singular_along`; an isolated
         bifurcation point as start gives a regular diagram).
     **anm_options
         Passed to :class:`ANMOptions` (``order``, ``eps``, ``tol``, ``max_steps`` ...).

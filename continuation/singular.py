@@ -848,7 +848,7 @@ def _refine_crossing(ext, b, loc, B, h: float = 2e-3):
     ``lam`` by a cubic through them and its root taken; the state there is the
     cubic interpolant of the four exact points.
     """
-    from .anm import _Workspace
+    from ._workspace import _Workspace
     base = ext.base_problem
     n = base.n
     ws = _Workspace(ext, 2)

@@ -1,6 +1,6 @@
 """``flexkin diagram``: the whole bifurcation diagram of a model along a path.
 
-From a start point, :func:`continuation.explore.explore` traces every branch
+From a start point, :func:`flexkin.continuation.explore` traces every branch
 reachable through the bifurcation points it meets; the command writes
 
 * ``DIR/diagram.json`` -- the diagram (:meth:`Diagram.save`: every Taylor

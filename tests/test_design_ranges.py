@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from flexkin.continuation import Diagram
-from flexkin.continuation.explore import explore
+from flexkin.continuation import explore
 from flexkin.design import evaluate, gyrations, range_factor
 from flexkin.errors import InputError
 from flexkin.models import ThreeUS, circle
