@@ -215,6 +215,126 @@ def _probe_kernel(mode, T, G, ops, ia, ib, ic, pc, out, coeffs, P, lo, hi, s_lo,
     return _OK, 0, min(f1, min(f2, vals[j])), a
 
 
+@njit(cache=True)
+def _crossing_kernel(T, G, ops, ia, ib, ic, pc, out, coeffs, psi, c, a_max, per_segment, g0,
+                     xtol, roots, ends):
+    """Sign changes of ``det [[R_u, psi], [c^T, 0]]`` along one segment of a curve of
+    singular points, each located by bisection, in one call.
+
+    ``coeffs`` is the segment polynomial in the extended unknowns ``(u, v, mu, lam)``
+    (``u`` its first ``n`` columns, ``lam`` the last); ``R_u`` is the Jacobian of the
+    original tape (``n + 1`` inputs ``(u, lam)``) without its ``lam`` column. The sign
+    is sampled at ``a = q a_max / per_segment``, ``q = 0 .. per_segment``; every
+    bracket with a sign change (nonzero sign at its left end) is bisected until it is
+    at most ``xtol max(1, |g0 + hi|)`` (``g0`` the global arc-length of the segment's
+    start) or the sign vanishes at a midpoint. The located points are written to
+    ``roots``; ``ends`` receives the signs at ``a = 0`` and ``a = a_max``.
+
+    Returns ``(status, count, a)``: ``status`` ``_OK`` or a domain error at node
+    ``status >= 0`` (or a point / Jacobian not finite) at ``a``; ``count`` roots.
+    """
+    mx = coeffs.shape[1]
+    n = psi.shape[0]
+    m = n + 1
+    K_ = coeffs.shape[0] - 1
+    U = np.empty(m)
+    r = np.empty(n)
+    J = np.empty((n, m))
+    A = np.empty((m, m))
+    piv = np.empty(m, dtype=np.int64)
+    signs = np.empty(per_segment + 1, dtype=np.int64)
+    locs = np.empty(per_segment + 1)
+    step = a_max / per_segment
+    for q in range(per_segment + 1):
+        locs[q] = a_max if q == per_segment else q * step
+    count = 0
+    # (one pass over the samples, then one over the brackets)
+    for phase in range(2):
+        nq = per_segment + 1 if phase == 0 else per_segment
+        for q in range(nq):
+            if phase == 1:
+                s_lo = signs[q]
+                if s_lo == 0 or s_lo * signs[q + 1] >= 0:
+                    continue
+                lo = locs[q]
+                hi = locs[q + 1]
+            for it in range(201):
+                if phase == 0:
+                    x = locs[q]
+                else:
+                    if hi - lo <= xtol * max(1.0, abs(g0 + hi)) or it == 200:
+                        roots[count] = 0.5 * (lo + hi)
+                        count += 1
+                        break
+                    x = 0.5 * (lo + hi)
+                # U(x) by Horner's rule: (u, lam) columns of the extended polynomial
+                for j in range(m):
+                    U[j] = 0.0
+                for k in range(K_, -1, -1):
+                    for j in range(n):
+                        U[j] = U[j] * x + coeffs[k, j]
+                    U[n] = U[n] * x + coeffs[k, mx - 1]
+                for j in range(m):
+                    if not math.isfinite(U[j]):
+                        return _NOT_FINITE_POINT, count, x
+                f = K.eval_jacobian(T, G, ops, ia, ib, ic, pc, m, out, U, r, J)
+                if f >= 0:
+                    return f, count, x
+                for i in range(n):
+                    for j in range(n):
+                        v = J[i, j]
+                        if not math.isfinite(v):
+                            return _NOT_FINITE_JACOBIAN, count, x
+                        A[i, j] = v
+                    A[i, n] = psi[i]
+                    A[n, i] = c[i]
+                A[n, n] = 0.0
+                if K.lu_factor(A, piv) == 0.0:
+                    sg = 0
+                else:
+                    sg, _s = _lu_sign_logdet(A, piv)
+                if phase == 0:
+                    signs[q] = sg
+                    break
+                if sg == 0:
+                    roots[count] = x
+                    count += 1
+                    break
+                if sg == s_lo:
+                    lo = x
+                else:
+                    hi = x
+    ends[0] = signs[0]
+    ends[1] = signs[per_segment]
+    return _OK, count, 0.0
+
+
+def crossing_test_roots(problem, seg, psi, c, per_segment: int, g0: float, xtol: float):
+    """Where ``det [[R_u, psi], [c^T, 0]]`` changes sign on the segment ``seg`` of a curve
+    of singular points of ``problem`` (see :func:`_crossing_kernel`).
+
+    Returns
+    -------
+    roots : (k,) ndarray
+        Local arc-lengths of the located sign changes, in increasing order.
+    ends : (2,) ndarray of int
+        Signs at the segment's start and end.
+    None is returned when the problem's Jacobian is not that of its tape.
+    """
+    args = _probe_args(problem)
+    if args is None:
+        return None
+    roots = np.empty(per_segment)
+    ends = np.zeros(2, dtype=np.int64)
+    st, count, a = _crossing_kernel(*args, np.ascontiguousarray(seg.coeffs, dtype=float),
+                                    np.ascontiguousarray(psi, dtype=float),
+                                    np.ascontiguousarray(c, dtype=float), float(seg.a_max),
+                                    int(per_segment), float(g0), float(xtol), roots, ends)
+    if st != _OK:
+        raise _probe_error(problem, st)
+    return roots[:count].copy(), ends
+
+
 def bordered_det_sign(LU: np.ndarray, piv: np.ndarray) -> int:
     """Sign of the determinant from in-place LU factors with row pivots ``piv``
     (as left by :func:`continuation._kernels.lu_factor`); 0 if a pivot vanishes."""

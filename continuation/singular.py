@@ -792,6 +792,7 @@ class SingularCurve:
             ``s``, ``lam``, ``U`` (the point ``(u, lam)``), ``sv_u`` (the two
             smallest singular values of ``R_u`` there, both ~0 at a crossing).
         """
+        from .bifurcation import crossing_test_roots
         base = self.base_problem
         n = base.n
         out = []
@@ -807,6 +808,29 @@ class SingularCurve:
                 B[:n, :n] = base.jacobian_U(P)[1][:, :n]
                 return float(np.linalg.det(B))
 
+            # compiled: the sampling and the bisections of a segment in one call (None:
+            # the problem has its own Jacobian, then the test is evaluated in Python)
+            found = []
+            prev = None
+            for seg in b.segments:
+                res = crossing_test_roots(base, seg, ext.psi, ext.c, per_segment, s0 + seg.s0,
+                                          xtol)
+                if res is None:
+                    found = None
+                    break
+                roots, ends = res
+                if prev is not None and prev != 0 and prev * ends[0] < 0:
+                    found.append(seg.s0)  # a sign change at the junction of two segments
+                found.extend(seg.s0 + roots)
+                prev = int(ends[1])
+            if found is not None:
+                for loc in found:
+                    P = _refine_crossing(ext, b, loc, B)
+                    ka = kernel_analysis(base, P)
+                    out.append({"s": s0 + loc, "lam": float(P[-1]), "U": P,
+                                "sv_u": ka.sv_u[-2:].copy()})
+                s0 += b.length
+                continue
             locs = np.concatenate([seg.s0 + np.linspace(0.0, seg.a_max, per_segment + 1)
                                    for seg in b.segments]) if b.segments else np.empty(0)
             locs = np.unique(locs)
