@@ -340,7 +340,7 @@ class _Explorer:
                 self.fail(P, j, f"Newton's method on the extended system from the point "
                                 f"predicted along the ray converged elsewhere (mu = {s.mu:.2e})")
                 continue
-            k = _on_curves(self.curves, s.U, self.point_tol, wrap, self.samples)
+            k = _on_curves(self.curves, s.U, 0.05 * self.delta, wrap, self.samples)
             if k is not None:
                 ids = self.dg.meta["curves"][k]["branches"]
                 if ids:
@@ -524,7 +524,26 @@ def _first_exit(curve, lo: float, hi: float):
 
 
 def _on_curves(curves, U, tol, wrap, samples=None):
+    """Index of a traced curve through the point ``U = (u, lam)`` (``None``: none).
+
+    ``U`` is an exact point of a singular curve (:func:`solve_singular`); it lies on a
+    traced curve when the curve's polynomial has, at the same ``lam`` (or ``lam`` plus or
+    minus the period), a state within the accuracy the curve was traced to there: the
+    tolerance of a segment is ``max(10 err, 1e-9)``, ``err`` the larger of the Newton
+    corrections measured at the ends of the segment and of its predecessor (the
+    polynomial's error, largest at its end; ~1e-10 under the engine's residual bound,
+    up to the series truncation error without it), capped at ``tol``. The tolerance so
+    follows the traced curves and not ``eps``.
+
+    Per curve, ``samples`` caches dense samples (a cheap rejection of far curves) and,
+    per segment, ``p0 = lam(0)``, the bound ``sum_{k>=1} |lam_k| a_max^k`` of
+    ``|lam(a) - p0|`` and the tolerance: the roots of ``lam(a) = lam`` are only sought
+    on the segments where ``|lam - p0|`` is within the bound.
+    """
+    from .branch import _poly_roots_in
     lam = float(U[-1])
+    n = U.size - 1
+    cache = {} if samples is None else samples
     for j, c in enumerate(curves):
         if c.length <= 0.0:
             continue
@@ -534,12 +553,31 @@ def _on_curves(curves, U, tol, wrap, samples=None):
             S = samples[j]
             if np.min(np.max(np.abs(wrap(S - U)), axis=1)) > 0.2:
                 continue
+        key = ("segments", j)
+        if key not in cache:
+            segs = [seg for b in c.branches for seg in b.segments]
+            p0 = np.array([seg.coeffs[0, -1] for seg in segs])
+            bound = np.array([np.sum(np.abs(seg.coeffs[1:, -1]
+                                            * seg.a_max ** np.arange(1, seg.order + 1)))
+                              for seg in segs])
+            err = np.array([seg.correction if math.isfinite(seg.correction) else 0.0
+                            for seg in segs])
+            err = np.maximum(err, np.concatenate([[0.0], err[:-1]]))
+            cache[key] = (segs, p0, (1.0 + 1e-8) * bound, np.minimum(np.maximum(10.0 * err, 1e-9), tol))
+        segs, p0, bound, seg_tol = cache[key]
         for lam_img in {lam, *(lam + k * p for p in [c.base_problem.periods[-1]] if p > 0
                                for k in (-1, 1))}:
-            us = c.at_lam(lam_img)
-            d = np.column_stack([us - U[:-1], np.zeros(len(us))]) if len(us) else us
-            if len(us) and np.min(np.max(np.abs(wrap(d)), axis=1)) <= tol:
-                return j
+            for i in np.flatnonzero(np.abs(lam_img - p0) <= bound):
+                seg = segs[i]
+                p = seg.coeffs[:, -1].copy()
+                p[0] -= lam_img
+                a = _poly_roots_in(p, seg.a_max)
+                if a.size == 0:
+                    continue
+                d = np.zeros((a.size, n + 1))
+                d[:, :n] = seg(a)[:, :n] - U[:n]
+                if np.min(np.max(np.abs(wrap(d)), axis=1)) <= seg_tol[i]:
+                    return j
     return None
 
 
@@ -560,7 +598,10 @@ def explore_singular(problem: Problem, u0, lam0, *, max_curves: int = 64, delta:
     delta : float
         Distance from a crossing at which the other curves are sought.
     point_tol : float
-        Max-norm distance under which two points (or a point and a curve) coincide.
+        Max-norm distance under which two points coincide. A start point lies on
+        a traced curve within the accuracy measured along that curve (ten times
+        the Newton correction at its step ends, at least 1e-9 and at most
+        ``delta / 20``), not within ``point_tol``.
     order, eps, tol, max_steps, **options
         Passed to :func:`~continuation.singular.continue_singular`.
     lam_range : (float, float), optional
@@ -633,7 +674,7 @@ def explore_singular(problem: Problem, u0, lam0, *, max_curves: int = 64, delta:
         if ray is not None:
             if dg.points[origin].explored[ray] is not None:
                 continue
-            k = _on_curves(ex.curves, U, point_tol, problem.wrap, ex.samples)
+            k = _on_curves(ex.curves, U, 0.05 * delta, problem.wrap, ex.samples)
             if k is not None:
                 ids = dg.meta["curves"][k]["branches"]
                 dg.points[origin].explored[ray] = ids[0] if ids else -1
