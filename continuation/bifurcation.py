@@ -215,97 +215,125 @@ def _probe_kernel(mode, T, G, ops, ia, ib, ic, pc, out, coeffs, P, lo, hi, s_lo,
     return _OK, 0, min(f1, min(f2, vals[j])), a
 
 
-@njit(cache=True)
-def _crossing_kernel(T, G, ops, ia, ib, ic, pc, out, coeffs, psi, c, a_max, per_segment, g0,
-                     xtol, roots, ends):
-    """Sign changes of ``det [[R_u, psi], [c^T, 0]]`` along one segment of a curve of
-    singular points, each located by bisection, in one call.
-
-    ``coeffs`` is the segment polynomial in the extended unknowns ``(u, v, mu, lam)``
-    (``u`` its first ``n`` columns, ``lam`` the last); ``R_u`` is the Jacobian of the
-    original tape (``n + 1`` inputs ``(u, lam)``) without its ``lam`` column. The sign
-    is sampled at ``a = q a_max / per_segment``, ``q = 0 .. per_segment``; every
-    bracket with a sign change (nonzero sign at its left end) is bisected until it is
-    at most ``xtol max(1, |g0 + hi|)`` (``g0`` the global arc-length of the segment's
-    start) or the sign vanishes at a midpoint. The located points are written to
-    ``roots``; ``ends`` receives the signs at ``a = 0`` and ``a = a_max``.
-
-    Returns ``(status, count, a)``: ``status`` ``_OK`` or a domain error at node
-    ``status >= 0`` (or a point / Jacobian not finite) at ``a``; ``count`` roots.
-    """
+@njit
+def _crossing_det(T, G, ops, ia, ib, ic, pc, out, coeffs, psi, c, x, U, r, J, A, piv):
+    """``(status, det)`` of ``[[R_u, psi], [c^T, 0]]`` at the point ``a = x`` of the
+    extended segment polynomial ``coeffs`` (``u`` its first ``n`` columns, ``lam`` the
+    last; ``R_u`` from the original tape with inputs ``(u, lam)``)."""
     mx = coeffs.shape[1]
     n = psi.shape[0]
     m = n + 1
     K_ = coeffs.shape[0] - 1
+    for j in range(m):
+        U[j] = 0.0
+    for k in range(K_, -1, -1):  # Horner's rule, as Segment.__call__
+        for j in range(n):
+            U[j] = U[j] * x + coeffs[k, j]
+        U[n] = U[n] * x + coeffs[k, mx - 1]
+    for j in range(m):
+        if not math.isfinite(U[j]):
+            return _NOT_FINITE_POINT, math.nan
+    f = K.eval_jacobian(T, G, ops, ia, ib, ic, pc, m, out, U, r, J)
+    if f >= 0:
+        return f, math.nan
+    for i in range(n):
+        for j in range(n):
+            v = J[i, j]
+            if not math.isfinite(v):
+                return _NOT_FINITE_JACOBIAN, math.nan
+            A[i, j] = v
+        A[i, n] = psi[i]
+        A[n, i] = c[i]
+    A[n, n] = 0.0
+    if K.lu_factor(A, piv) == 0.0:
+        return _OK, 0.0
+    sg, ld = _lu_sign_logdet(A, piv)
+    return _OK, sg * math.exp(min(max(ld, -700.0), 700.0))  # (finite, nonzero)
+
+
+@njit(cache=True)
+def _crossing_kernel(T, G, ops, ia, ib, ic, pc, out, coeffs, psi, c, a_max, per_segment, g0,
+                     xtol, roots, ends):
+    """Sign changes of ``det [[R_u, psi], [c^T, 0]]`` along one segment of a curve of
+    singular points, each located in its bracket, in one call.
+
+    ``coeffs`` is the segment polynomial in the extended unknowns ``(u, v, mu, lam)``
+    (``u`` its first ``n`` columns, ``lam`` the last); ``R_u`` is the Jacobian of the
+    original tape (``n + 1`` inputs ``(u, lam)``) without its ``lam`` column. The
+    determinant is sampled at ``a = q a_max / per_segment``, ``q = 0 .. per_segment``;
+    every bracket with a sign change (nonzero at its left end) is narrowed by the
+    Illinois variant of regula falsi (a bisection every third step), keeping the sign
+    change bracketed, until it is at most ``xtol max(1, |g0 + hi|)`` (``g0`` the global
+    arc-length of the segment's start), the determinant vanishes at a point, or no
+    point strictly inside it is left. The located points are written to ``roots``;
+    ``ends`` receives the signs at ``a = 0`` and ``a = a_max``.
+
+    Returns ``(status, count, a)``: ``status`` ``_OK`` or a domain error at node
+    ``status >= 0`` (or a point / Jacobian not finite) at ``a``; ``count`` roots.
+    """
+    n = psi.shape[0]
+    m = n + 1
     U = np.empty(m)
     r = np.empty(n)
     J = np.empty((n, m))
     A = np.empty((m, m))
     piv = np.empty(m, dtype=np.int64)
-    signs = np.empty(per_segment + 1, dtype=np.int64)
+    vals = np.empty(per_segment + 1)
     locs = np.empty(per_segment + 1)
     step = a_max / per_segment
     for q in range(per_segment + 1):
-        locs[q] = a_max if q == per_segment else q * step
+        x = a_max if q == per_segment else q * step
+        locs[q] = x
+        st, d = _crossing_det(T, G, ops, ia, ib, ic, pc, out, coeffs, psi, c, x, U, r, J, A, piv)
+        if st != _OK:
+            return st, 0, x
+        vals[q] = d
     count = 0
-    # (one pass over the samples, then one over the brackets)
-    for phase in range(2):
-        nq = per_segment + 1 if phase == 0 else per_segment
-        for q in range(nq):
-            if phase == 1:
-                s_lo = signs[q]
-                if s_lo == 0 or s_lo * signs[q + 1] >= 0:
-                    continue
-                lo = locs[q]
-                hi = locs[q + 1]
-            for it in range(201):
-                if phase == 0:
-                    x = locs[q]
-                else:
-                    if hi - lo <= xtol * max(1.0, abs(g0 + hi)) or it == 200:
-                        roots[count] = 0.5 * (lo + hi)
-                        count += 1
-                        break
+    for q in range(per_segment):
+        f_lo = vals[q]
+        f_hi = vals[q + 1]
+        if f_lo == 0.0 or (f_lo > 0.0) == (f_hi > 0.0) or f_hi == 0.0:
+            continue
+        lo = locs[q]
+        hi = locs[q + 1]
+        side = 0
+        root = 0.5 * (lo + hi)
+        for it in range(300):
+            if hi - lo <= xtol * max(1.0, abs(g0 + hi)):
+                root = 0.5 * (lo + hi)
+                break
+            if it % 3 == 2:
+                x = 0.5 * (lo + hi)
+            else:
+                x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+                if not (lo < x < hi):
                     x = 0.5 * (lo + hi)
-                # U(x) by Horner's rule: (u, lam) columns of the extended polynomial
-                for j in range(m):
-                    U[j] = 0.0
-                for k in range(K_, -1, -1):
-                    for j in range(n):
-                        U[j] = U[j] * x + coeffs[k, j]
-                    U[n] = U[n] * x + coeffs[k, mx - 1]
-                for j in range(m):
-                    if not math.isfinite(U[j]):
-                        return _NOT_FINITE_POINT, count, x
-                f = K.eval_jacobian(T, G, ops, ia, ib, ic, pc, m, out, U, r, J)
-                if f >= 0:
-                    return f, count, x
-                for i in range(n):
-                    for j in range(n):
-                        v = J[i, j]
-                        if not math.isfinite(v):
-                            return _NOT_FINITE_JACOBIAN, count, x
-                        A[i, j] = v
-                    A[i, n] = psi[i]
-                    A[n, i] = c[i]
-                A[n, n] = 0.0
-                if K.lu_factor(A, piv) == 0.0:
-                    sg = 0
-                else:
-                    sg, _s = _lu_sign_logdet(A, piv)
-                if phase == 0:
-                    signs[q] = sg
-                    break
-                if sg == 0:
-                    roots[count] = x
-                    count += 1
-                    break
-                if sg == s_lo:
-                    lo = x
-                else:
-                    hi = x
-    ends[0] = signs[0]
-    ends[1] = signs[per_segment]
+            if not (lo < x < hi):  # no float left strictly inside
+                root = x
+                break
+            st, fm = _crossing_det(T, G, ops, ia, ib, ic, pc, out, coeffs, psi, c, x, U, r, J,
+                                   A, piv)
+            if st != _OK:
+                return st, count, x
+            if fm == 0.0:
+                root = x
+                break
+            if (fm > 0.0) == (f_lo > 0.0):
+                lo = x
+                f_lo = fm
+                if side == -1:
+                    f_hi *= 0.5
+                side = -1
+            else:
+                hi = x
+                f_hi = fm
+                if side == 1:
+                    f_lo *= 0.5
+                side = 1
+        roots[count] = root
+        count += 1
+    ends[0] = 0 if vals[0] == 0.0 else (1 if vals[0] > 0.0 else -1)
+    ends[1] = 0 if vals[per_segment] == 0.0 else (1 if vals[per_segment] > 0.0 else -1)
     return _OK, count, 0.0
 
 

@@ -535,8 +535,8 @@ def _on_curves(curves, U, tol, wrap, samples=None):
     up to the series truncation error without it), capped at ``tol``. The tolerance so
     follows the traced curves and not ``eps``.
 
-    Per curve, ``samples`` caches dense samples (a cheap rejection of far curves) and,
-    per segment, ``p0 = lam(0)``, the bound ``sum_{k>=1} |lam_k| a_max^k`` of
+    Per curve, ``samples`` caches dense samples (a cheap rejection of far curves and
+    of far segments) and, per segment, ``p0 = lam(0)``, the bound ``sum_{k>=1} |lam_k| a_max^k`` of
     ``|lam(a) - p0|`` and the tolerance: the roots of ``lam(a) = lam`` are only sought
     on the segments where ``|lam - p0|`` is within the bound.
     """
@@ -547,11 +547,13 @@ def _on_curves(curves, U, tol, wrap, samples=None):
     for j, c in enumerate(curves):
         if c.length <= 0.0:
             continue
+        dS = None
         if samples is not None:  # cheap rejection on dense samples of the curve
             if j not in samples:
                 samples[j] = c.states(per_segment=12)
             S = samples[j]
-            if np.min(np.max(np.abs(wrap(S - U)), axis=1)) > 0.2:
+            dS = np.max(np.abs(wrap(S - U)), axis=1)
+            if np.min(dS) > 0.2:
                 continue
         key = ("segments", j)
         if key not in cache:
@@ -569,6 +571,11 @@ def _on_curves(curves, U, tol, wrap, samples=None):
                                for k in (-1, 1))}:
             for i in np.flatnonzero(np.abs(lam_img - p0) <= bound):
                 seg = segs[i]
+                # the 13 samples of the segment (12 a segment, then the next start) are
+                # a_max / 12 apart along a unit-speed curve: a point of the segment within
+                # its tolerance of U has one of them within a_max / 24 + tol (x 2 here)
+                if dS is not None and np.min(dS[12 * i:12 * i + 13]) > seg.a_max / 12.0 + seg_tol[i]:
+                    continue
                 p = seg.coeffs[:, -1].copy()
                 p[0] -= lam_img
                 a = _poly_roots_in(p, seg.a_max)

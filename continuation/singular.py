@@ -912,9 +912,8 @@ def _refine_crossing(ext, b, loc, B, h: float = 2e-3):
     # (Newton at lam_c would meet the singular extended system)
     P = np.array([ext.project(X) for X in pts])
     out = np.empty(n + 1)
-    for j in range(n):
-        cj = np.polynomial.polynomial.polyfit(lams - lams.mean(), P[:, j], 3)
-        out[j] = np.polynomial.polynomial.polyval(lam_c - lams.mean(), cj)
+    cj = np.polynomial.polynomial.polyfit(lams - lams.mean(), P[:, :n], 3)  # (one fit, n columns)
+    out[:n] = np.polynomial.polynomial.polyval(lam_c - lams.mean(), cj)
     out[-1] = lam_c
     return out
 
@@ -950,10 +949,18 @@ def _periodic_closure(seg: Segment, ext: SingularCurveProblem, start, period, to
                       min_s):
     """``(a, shift)`` if the projected segment passes through ``start + k * period``."""
     coeffs = ext.project(seg.coeffs)             # (K+1, n+1) projected coefficients
+    fin = np.isfinite(period) & (period > 0)
+    # cheap rejection: |P_j(a) - P_j(0)| <= B_j = sum_{k>=1} |c_kj| a_max^k, and the distance
+    # reduced modulo a period is 1-Lipschitz, so every point of the segment is farther
+    # than max_j (reduced |P_j(0) - start_j| - B_j) from every image of the start
+    D0 = coeffs[0] - start
+    D0[fin] -= np.round(D0[fin] / period[fin]) * period[fin]
+    B = np.abs(coeffs[1:]).T @ (seg.a_max ** np.arange(1, coeffs.shape[0]))
+    if np.max(np.abs(D0) - B) > (1.0 + 1e-9) * max(1e3 * tol, 0.1 * seg.a_max + tol):
+        return None
     pseg = Segment(coeffs, seg.a_max, 0.0)
     a = np.linspace(0.0, seg.a_max, 8 * seg.order + 1)
     P = pseg(a)
-    fin = np.isfinite(period) & (period > 0)
     D = P - start
     k = np.zeros_like(D)
     k[:, fin] = np.round(D[:, fin] / period[fin])
