@@ -919,7 +919,9 @@ def _refine_crossing(ext, b, loc, B, h: float = 2e-3):
 
 
 def _bordered_cond(J, t) -> float:
-    return float(np.linalg.cond(np.vstack([J, t[None, :]])))
+    # (the 2-norm condition number s_max / s_min, as np.linalg.cond, without its checks)
+    sv = np.linalg.svd(np.vstack([J, t[None, :]]), compute_uv=False)
+    return float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
 
 
 def _diagnostics(ext: SingularCurveProblem, X, t, piece, s) -> dict:
@@ -927,8 +929,14 @@ def _diagnostics(ext: SingularCurveProblem, X, t, piece, s) -> dict:
     n = base.n
     P = ext.project(X)
     r, J = ext.jacobian_U(X)
-    rb, Jb = base.jacobian_U(P)
-    ub, sv, vt = np.linalg.svd(Jb)
+    # the first n rows of the extended system are R + mu psi: its Jacobian in (u, lam) is
+    # that of R (the same tape nodes; no second sweep of the original tape)
+    if type(base).jacobian_U is Problem.jacobian_U:
+        Jb = np.ascontiguousarray(J[:n][:, list(range(n)) + [2 * n + 1]])
+        rb = r[:n] - X[ext.mu_column] * ext.psi
+    else:  # (a problem with its own Jacobian)
+        rb, Jb = base.jacobian_U(P)
+    sv = np.linalg.svd(Jb, compute_uv=False)
     uu, svu, vtu = np.linalg.svd(Jb[:, :n])
     v = X[ext.v_columns]
     tb = ext.project(t)
