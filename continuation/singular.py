@@ -462,10 +462,15 @@ def _newton_ext(ext: SingularCurveProblem, lam, X, tol, maxiter, hist, damping=T
     Xl = np.append(X, lam)
     r, J = ext.jacobian_U(Xl)
     res = float(np.max(np.abs(r)))
+    # R = F[:n] - mu psi (the extended tape holds the original one), unless the problem
+    # evaluates its residual its own way
+    own = type(ext.base_problem).residual is not Problem.residual
     for it in range(maxiter + 1):
         hist.u.append(Xl[:n].copy())
         hist.residual_ext.append(res)
-        hist.residual.append(float(np.max(np.abs(ext.base_problem.residual(Xl[:n], lam)))))
+        R = (ext.base_problem.residual(Xl[:n], lam) if own
+             else r[:n] - Xl[ext.mu_column] * ext.psi)
+        hist.residual.append(float(np.max(np.abs(R))))
         if res <= tol:
             X[:] = Xl[:m]
             return it
