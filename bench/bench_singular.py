@@ -11,7 +11,10 @@ Prints (no plots):
 5. fixed anchors (no re-anchoring) along the circle;
 6. the plain ANM on the original problem;
 7. the other (sinusoidal) branch from random guesses; the 8 leg-mode curves;
-8. the crossings located on both branches.
+8. the crossings located on both branches;
+9. the per-step split of ``continue_singular`` on the 8 loops (CPU a step unprofiled, then
+   cProfile shares of the compiled kernels, the residual bound, the per-step diagnostics,
+   the closure test and the re-anchoring). ``--steps`` runs this part only.
 """
 
 from __future__ import annotations
@@ -50,8 +53,54 @@ def timed(f, repeat=5):
     return out, best
 
 
+def step_split(m, p, eps=1e-6, phi0=0.4):
+    """Section 9: where a step of ``continue_singular`` goes (the 8 leg-mode loops)."""
+    import cProfile
+    import itertools
+    import pstats
+
+    starts = [m.gyration(phi0, modes) for modes in itertools.product((0, 1), repeat=3)]
+
+    def run():
+        return sum(continue_singular(p, u, phi0, eps=eps).counters.steps for u in starts)
+
+    run()
+    best = np.inf
+    for _ in range(5):
+        c0 = time.process_time()
+        steps = run()
+        best = min(best, time.process_time() - c0)
+    print(f"8 loops from phi = {phi0}, eps = {eps:g}: {steps} steps, best CPU {best:.3f} s, "
+          f"{1e3 * best / steps:.3f} ms a step (unprofiled)")
+    pr = cProfile.Profile()
+    pr.enable()
+    run()
+    pr.disable()
+    st = pstats.Stats(pr).stats
+
+    def cum(name, suffix):
+        return sum(v[3] for (f, _, nm), v in st.items() if nm == name and f.endswith(suffix))
+
+    rows = [("ANM series kernel (compiled)", cum("anm_series", "_kernels.py")),
+            ("step-end Newton correction (compiled)", cum("newton_bordered", "_kernels.py")),
+            ("residual bound inside the step (anm._residual_bounded)", cum("_residual_bounded", "anm.py")),
+            ("per-step diagnostics (singular._diagnostics)", cum("_diagnostics", "singular.py")),
+            ("periodic closure test (singular._periodic_closure)", cum("_periodic_closure", "singular.py")),
+            ("new extended problems (SingularCurveProblem.__init__)", cum("__init__", "singular.py")),
+            ("whole ANM step (ANMContinuer.step)", cum("step", "anm.py")),
+            ("whole continue_singular", cum("continue_singular", "singular.py"))]
+    print("| part | profiled [s] | share of continue_singular |\n|---|---|---|")
+    for lab, t in rows:
+        print(f"| {lab} | {t:.3f} | {100 * t / rows[-1][1]:.0f} % |")
+
+
 def main():
+    import sys
     m = ThreeUS(R=10.0, alpha=np.pi / 2)
+    if "--steps" in sys.argv[1:]:
+        print("== 9. per-step split of continue_singular ==")
+        step_split(m, m.problem(circle(rho=10.0, z=10.0)))
+        return
     p = m.problem(circle(rho=10.0, z=10.0))
     phi0 = 0.3
 
@@ -218,6 +267,9 @@ def main():
         cr = cv.crossings()
         print(f"{name}: phi / (pi/3) = {[round(c['lam'] / (np.pi / 3), 10) for c in cr]}, "
               f"max sv5(R_u) there {max(c['sv_u'][0] for c in cr):.1e}")
+
+    print("\n== 9. per-step split of continue_singular ==")
+    step_split(m, p)
 
 
 if __name__ == "__main__":
