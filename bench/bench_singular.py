@@ -83,10 +83,13 @@ def step_split(m, p, eps=1e-6, phi0=0.4):
 
     rows = [("ANM series kernel (compiled)", cum("anm_series", "_kernels.py")),
             ("step-end Newton correction (compiled)", cum("newton_bordered", "_kernels.py")),
-            ("residual bound inside the step (anm._residual_bounded)", cum("_residual_bounded", "anm.py")),
+            ("residual bound inside the step (anm._residual_bounded)",
+             cum("_residual_bounded", "anm.py")),
             ("per-step diagnostics (singular._diagnostics)", cum("_diagnostics", "singular.py")),
-            ("periodic closure test (singular._periodic_closure)", cum("_periodic_closure", "singular.py")),
-            ("new extended problems (SingularCurveProblem.__init__)", cum("__init__", "singular.py")),
+            ("periodic closure test (singular._periodic_closure)",
+             cum("_periodic_closure", "singular.py")),
+            ("new extended problems (SingularCurveProblem.__init__)",
+             cum("__init__", "singular.py")),
             ("whole ANM step (ANMContinuer.step)", cum("step", "anm.py")),
             ("whole continue_singular", cum("continue_singular", "singular.py"))]
     print("| part | profiled [s] | share of continue_singular |\n|---|---|---|")

@@ -565,7 +565,8 @@ def _on_curves(curves, U, tol, wrap, samples=None):
             err = np.array([seg.correction if math.isfinite(seg.correction) else 0.0
                             for seg in segs])
             err = np.maximum(err, np.concatenate([[0.0], err[:-1]]))
-            cache[key] = (segs, p0, (1.0 + 1e-8) * bound, np.minimum(np.maximum(10.0 * err, 1e-9), tol))
+            seg_tol = np.minimum(np.maximum(10.0 * err, 1e-9), tol)
+            cache[key] = (segs, p0, (1.0 + 1e-8) * bound, seg_tol)
         segs, p0, bound, seg_tol = cache[key]
         for lam_img in {lam, *(lam + k * p for p in [c.base_problem.periods[-1]] if p > 0
                                for k in (-1, 1))}:
@@ -574,7 +575,8 @@ def _on_curves(curves, U, tol, wrap, samples=None):
                 # the 13 samples of the segment (12 a segment, then the next start) are
                 # a_max / 12 apart along a unit-speed curve: a point of the segment within
                 # its tolerance of U has one of them within a_max / 24 + tol (x 2 here)
-                if dS is not None and np.min(dS[12 * i:12 * i + 13]) > seg.a_max / 12.0 + seg_tol[i]:
+                if dS is not None and \
+                        np.min(dS[12 * i:12 * i + 13]) > seg.a_max / 12.0 + seg_tol[i]:
                     continue
                 p = seg.coeffs[:, -1].copy()
                 p[0] -= lam_img
