@@ -462,10 +462,15 @@ def _newton_ext(ext: SingularCurveProblem, lam, X, tol, maxiter, hist, damping=T
     Xl = np.append(X, lam)
     r, J = ext.jacobian_U(Xl)
     res = float(np.max(np.abs(r)))
+    # R = F[:n] - mu psi (the extended tape holds the original one), unless the problem
+    # evaluates its residual its own way
+    own = type(ext.base_problem).residual is not Problem.residual
     for it in range(maxiter + 1):
         hist.u.append(Xl[:n].copy())
         hist.residual_ext.append(res)
-        hist.residual.append(float(np.max(np.abs(ext.base_problem.residual(Xl[:n], lam)))))
+        R = (ext.base_problem.residual(Xl[:n], lam) if own
+             else r[:n] - Xl[ext.mu_column] * ext.psi)
+        hist.residual.append(float(np.max(np.abs(R))))
         if res <= tol:
             X[:] = Xl[:m]
             return it
@@ -792,6 +797,7 @@ class SingularCurve:
             ``s``, ``lam``, ``U`` (the point ``(u, lam)``), ``sv_u`` (the two
             smallest singular values of ``R_u`` there, both ~0 at a crossing).
         """
+        from .bifurcation import crossing_test_roots
         base = self.base_problem
         n = base.n
         out = []
@@ -807,6 +813,29 @@ class SingularCurve:
                 B[:n, :n] = base.jacobian_U(P)[1][:, :n]
                 return float(np.linalg.det(B))
 
+            # compiled: the sampling and the bisections of a segment in one call (None:
+            # the problem has its own Jacobian, then the test is evaluated in Python)
+            found = []
+            prev = None
+            for seg in b.segments:
+                res = crossing_test_roots(base, seg, ext.psi, ext.c, per_segment, s0 + seg.s0,
+                                          xtol)
+                if res is None:
+                    found = None
+                    break
+                roots, ends = res
+                if prev is not None and prev != 0 and prev * ends[0] < 0:
+                    found.append(seg.s0)  # a sign change at the junction of two segments
+                found.extend(seg.s0 + roots)
+                prev = int(ends[1])
+            if found is not None:
+                for loc in found:
+                    P = _refine_crossing(ext, b, loc, B)
+                    ka = kernel_analysis(base, P)
+                    out.append({"s": s0 + loc, "lam": float(P[-1]), "U": P,
+                                "sv_u": ka.sv_u[-2:].copy()})
+                s0 += b.length
+                continue
             locs = np.concatenate([seg.s0 + np.linspace(0.0, seg.a_max, per_segment + 1)
                                    for seg in b.segments]) if b.segments else np.empty(0)
             locs = np.unique(locs)
@@ -888,15 +917,16 @@ def _refine_crossing(ext, b, loc, B, h: float = 2e-3):
     # (Newton at lam_c would meet the singular extended system)
     P = np.array([ext.project(X) for X in pts])
     out = np.empty(n + 1)
-    for j in range(n):
-        cj = np.polynomial.polynomial.polyfit(lams - lams.mean(), P[:, j], 3)
-        out[j] = np.polynomial.polynomial.polyval(lam_c - lams.mean(), cj)
+    cj = np.polynomial.polynomial.polyfit(lams - lams.mean(), P[:, :n], 3)  # (one fit, n columns)
+    out[:n] = np.polynomial.polynomial.polyval(lam_c - lams.mean(), cj)
     out[-1] = lam_c
     return out
 
 
 def _bordered_cond(J, t) -> float:
-    return float(np.linalg.cond(np.vstack([J, t[None, :]])))
+    # (the 2-norm condition number s_max / s_min, as np.linalg.cond, without its checks)
+    sv = np.linalg.svd(np.vstack([J, t[None, :]]), compute_uv=False)
+    return float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
 
 
 def _diagnostics(ext: SingularCurveProblem, X, t, piece, s) -> dict:
@@ -904,8 +934,14 @@ def _diagnostics(ext: SingularCurveProblem, X, t, piece, s) -> dict:
     n = base.n
     P = ext.project(X)
     r, J = ext.jacobian_U(X)
-    rb, Jb = base.jacobian_U(P)
-    ub, sv, vt = np.linalg.svd(Jb)
+    # the first n rows of the extended system are R + mu psi: its Jacobian in (u, lam) is
+    # that of R (the same tape nodes; no second sweep of the original tape)
+    if type(base).jacobian_U is Problem.jacobian_U:
+        Jb = np.ascontiguousarray(J[:n][:, list(range(n)) + [2 * n + 1]])
+        rb = r[:n] - X[ext.mu_column] * ext.psi
+    else:  # (a problem with its own Jacobian)
+        rb, Jb = base.jacobian_U(P)
+    sv = np.linalg.svd(Jb, compute_uv=False)
     uu, svu, vtu = np.linalg.svd(Jb[:, :n])
     v = X[ext.v_columns]
     tb = ext.project(t)
@@ -926,10 +962,18 @@ def _periodic_closure(seg: Segment, ext: SingularCurveProblem, start, period, to
                       min_s):
     """``(a, shift)`` if the projected segment passes through ``start + k * period``."""
     coeffs = ext.project(seg.coeffs)             # (K+1, n+1) projected coefficients
+    fin = np.isfinite(period) & (period > 0)
+    # cheap rejection: |P_j(a) - P_j(0)| <= B_j = sum_{k>=1} |c_kj| a_max^k, and the distance
+    # reduced modulo a period is 1-Lipschitz, so every point of the segment is farther
+    # than max_j (reduced |P_j(0) - start_j| - B_j) from every image of the start
+    D0 = coeffs[0] - start
+    D0[fin] -= np.round(D0[fin] / period[fin]) * period[fin]
+    B = np.abs(coeffs[1:]).T @ (seg.a_max ** np.arange(1, coeffs.shape[0]))
+    if np.max(np.abs(D0) - B) > (1.0 + 1e-9) * max(1e3 * tol, 0.1 * seg.a_max + tol):
+        return None
     pseg = Segment(coeffs, seg.a_max, 0.0)
     a = np.linspace(0.0, seg.a_max, 8 * seg.order + 1)
     P = pseg(a)
-    fin = np.isfinite(period) & (period > 0)
     D = P - start
     k = np.zeros_like(D)
     k[:, fin] = np.round(D[:, fin] / period[fin])
