@@ -11,9 +11,13 @@ from .metrics import Metrics, evaluate, markdown_table
 from .singularities import (ConstraintJacobians, SingularPoint, actuated_turning_points,
                             amplification, amplification_exponent, find_singularities,
                             one_sided_slopes)
+from .workspace import (Line, Part, Workspace, WorkspaceOptions, check_symmetry, compute_line,
+                        reachable_bruteforce, workspace)
 
 __all__ = [
     "Actuation", "ConstraintJacobians", "Metrics", "SingularPoint", "actuated_turning_points",
     "actuation_choices", "actuation_groups", "amplification", "amplification_exponent",
     "evaluate", "find_singularities", "make_actuation", "markdown_table", "one_sided_slopes",
+    "Line", "Part", "Workspace", "WorkspaceOptions", "check_symmetry", "compute_line",
+    "reachable_bruteforce", "workspace",
 ]

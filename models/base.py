@@ -18,11 +18,12 @@ from __future__ import annotations
 import abc
 import math
 import numbers
+from dataclasses import dataclass
 
 import numpy as np
 from ..errors import InputError, InputTypeError
 
-__all__ = ["Mechanism", "check_real", "format_params"]
+__all__ = ["Mechanism", "Symmetry", "check_real", "format_params"]
 
 
 def _show(value) -> str:
@@ -91,6 +92,56 @@ def format_params(params) -> str:
     """Short ``"a=1, b=2.5"`` text of a parameter mapping (6 significant digits)."""
     return ", ".join(f"{k}={v:g}" if isinstance(v, numbers.Real) and not isinstance(v, bool)
                      else f"{k}={v!r}" for k, v in params.items())
+
+
+@dataclass(frozen=True)
+class Symmetry:
+    """Symmetries of a mechanism's reachable set of the output point, declared by the model.
+
+    The point group ``matrices`` (3 x 3 orthogonal matrices, the identity
+    included) maps the reachable set onto itself; the fundamental domain is the
+    sector ``phi_range[0] <= phi <= phi_range[1]`` in the azimuth of the output
+    point, with ``z >= 0`` if ``z_mirror`` (the base plane ``z -> -z`` is one
+    of the symmetries). Every point of space is the image of a point of the
+    domain by ``len(matrices)`` elements, counted with multiplicity: a volume
+    computed on the domain times :attr:`multiplicity` is the whole volume.
+
+    Attributes
+    ----------
+    phi_range : (float, float)
+        Azimuth sector of the fundamental domain (rad).
+    z_mirror : bool
+        Whether ``z -> -z`` is a symmetry (the domain is then ``z >= 0``).
+    matrices : tuple of ndarray, shape (3, 3)
+        The point group.
+    """
+
+    phi_range: tuple
+    z_mirror: bool
+    matrices: tuple
+
+    def __post_init__(self):
+        lo, hi = (float(v) for v in self.phi_range)
+        if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi <= lo + 2 * math.pi):
+            raise InputError(f"`phi_range` must be (lo, hi) with lo < hi <= lo + 2*pi, "
+                             f"got {self.phi_range!r}")
+        mats = tuple(np.asarray(M, dtype=float) for M in self.matrices)
+        if not mats or any(M.shape != (3, 3) or not np.allclose(M @ M.T, np.eye(3), atol=1e-12)
+                           for M in mats):
+            raise InputError("`matrices` must be a non-empty sequence of orthogonal 3 x 3 "
+                             "matrices")
+        object.__setattr__(self, "phi_range", (lo, hi))
+        object.__setattr__(self, "matrices", mats)
+
+    @property
+    def multiplicity(self) -> int:
+        """Number of images of the fundamental domain, ``len(matrices)``."""
+        return len(self.matrices)
+
+    def images(self, X) -> np.ndarray:
+        """The images ``M X`` of a point, shape ``(multiplicity, 3)``."""
+        X = np.asarray(X, dtype=float)
+        return np.stack([M @ X for M in self.matrices])
 
 
 class _PathResidual:
@@ -266,6 +317,14 @@ class Mechanism(abc.ABC):
         lo, hi = (float(b) for b in bounds)
         mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo) * margin
         return (mid - half, mid + half)
+
+    def symmetry(self) -> Symmetry | None:
+        """The symmetries of the reachable set of the output point (:class:`Symmetry`).
+
+        The default declares none (``None``): a workspace computation then needs
+        the full domain from its caller.
+        """
+        return None
 
     def joint_periods(self) -> tuple:
         """Period of each joint variable (``2 pi`` for revolute joints, ``None`` for

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import Mechanism, check_real
+from .base import Mechanism, Symmetry, check_real
 from ..errors import InputError
 
 __all__ = ["ThreeUS", "Pose", "screw_motion_branches", "screw_motion_state"]
@@ -281,6 +281,25 @@ class ThreeUS(Mechanism):
         return Pose(A=A, B=B, G=B.mean(axis=0), legs=np.array(legs))
 
     # --- symmetries --------------------------------------------------------------------
+    def symmetry(self) -> Symmetry:
+        """The 12 symmetries of the reachable set of ``G`` (Section 4.4).
+
+        Rotations by ``2 pi k / 3`` about ``(O, z)`` (:meth:`rotate_legs`), the
+        mirror planes ``(O, O A_i, z)`` (each leg's reachable set, the sphere of
+        radius ``L`` about ``A_i`` cut by ``|x - R| <= L2`` in its frame, is
+        symmetric in that plane: ``(t1, t2) -> (pi - t1, -t2)`` with legs 2 and
+        3 exchanged) and the base plane ``z -> -z`` (:meth:`mirror_z`): the
+        fundamental domain is ``0 <= phi <= pi/3``, ``z >= 0``.
+        """
+        mats = []
+        for k in range(3):
+            c, s = np.cos(2 * np.pi * k / 3), np.sin(2 * np.pi * k / 3)
+            Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            for my in (1.0, -1.0):
+                for mz in (1.0, -1.0):
+                    mats.append(Rz @ np.diag([1.0, my, mz]))
+        return Symmetry(phi_range=(0.0, np.pi / 3.0), z_mirror=True, matrices=tuple(mats))
+
     @staticmethod
     def rotate_legs(u, m: int = 1):
         """Relabel the legs for the rotation by ``2 pi m / 3`` about ``(O, z)``.

@@ -1,0 +1,787 @@
+r"""The reachable workspace of a mechanism's output point: a semi-discrete volume.
+
+The reachable workspace is the set of positions ``X = (rho cos phi, rho sin phi,
+z)`` of the output point (the 3-US: the platform centroid G) reached by at
+least one configuration. It is computed as in the seed paper's Section 4.4, on
+a grid of vertical lines ``(phi, rho)`` with a continuous exploration of ``z``
+on each line.
+
+Method
+------
+**Fundamental domain.** The model declares its symmetries
+(:meth:`models.base.Mechanism.symmetry`, a :class:`models.base.Symmetry`: the
+azimuth sector and whether ``z -> -z`` is one); lines are laid over the sector
+only, ``z >= 0`` when the base plane is a mirror, and the volume is multiplied
+by the multiplicity of the point group. :func:`check_symmetry` verifies the
+declaration numerically (solvability at random points and at their images).
+A model that declares none needs an explicit ``domain``.
+
+**One line.** On the line ``(phi, rho)`` the path is
+``models.vertical(rho, phi)`` with ``lam = z``; its solution set is a union of
+closed curves (the joints are periodic and ``|z|`` is bounded), each found by
+:func:`continuation.explore` from one point on it, inside the mechanism's
+default window of ``z`` (wider than the reach, so no curve is cut). The
+projection of a connected diagram on ``z`` is an interval whose ends are
+folds of the diagram in ``z`` (``Branch.folds``, located on the Taylor
+segments, not sampled); the line's reachable set is the union of these
+intervals (clipped to ``z >= 0`` on a mirror domain).
+
+**Seeding, so that no curve is missed.** Every line is seeded by
+
+1. multi-start solves at ``n_heights`` heights spread over ``(0, z_top)``:
+   ``n_starts`` random joint-angle guesses per height (a fixed random stream per
+   line, so the result does not depend on the order in which lines are
+   computed), each driven to a solution by a vectorised Levenberg-Marquardt
+   iteration on the model's closed-loop equations and polished by
+   :func:`continuation.solve`;
+2. continuation from the neighbour line: states of every curve of the
+   previous line of the same azimuth, at a few heights, are solved on the new
+   line by :func:`continuation.solve`.
+
+A seed already on a found curve (same state, modulo the joint periods, as one
+of the curve's states at that height, :meth:`continuation.Branch.at_lam`) is
+skipped; any other seed starts a new exploration. The tests check the result
+against an independent brute force (random multi-start solves of the
+closed-loop equations on a grid of points, no continuation).
+
+**Refinement and volume.** In ``rho`` each azimuth starts from a uniform grid
+and bisects every cell whose two lines differ in structure (number of
+intervals, or one of them empty) down to ``rho_tol``, so the boundary and the
+places where intervals split or merge are resolved. The volume is
+``multiplicity * int dphi int rho drho |I(phi, rho)|`` by the trapezoidal rule
+on these nodes; the error estimate is the difference from the same rule on the
+coarse level (every second azimuth, the rho nodes before the last bisection
+level).
+
+**Parts** in two senses: (a) ``"G"``: connected sets of G in ``z > 0``, from
+intervals overlapping on neighbouring lines; (b) ``"assembly"``: connected
+sets of configurations, from the curves of neighbouring lines continued into
+each other (a state of a curve, solved on the neighbour line at the same
+height, lands on a curve of that line). Both are computed on the fundamental
+domain.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..continuation import explore, solve
+from ..errors import FlexkinError, InputError, NumericalError
+from ..models.paths import vertical
+
+__all__ = ["WorkspaceOptions", "Component", "Line", "Part", "Workspace", "workspace",
+           "compute_line", "check_symmetry", "multistart", "reachable_bruteforce"]
+
+log = logging.getLogger(__name__)
+
+_TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class WorkspaceOptions:
+    """Options of :func:`workspace` (validated at construction).
+
+    Attributes
+    ----------
+    dphi : float
+        Azimuth step (rad), > 0 (default 2 degrees, as in the paper); the sector
+        is divided into ``ceil(width / dphi)`` equal steps.
+    n_rho : int
+        Number of initial uniform steps in ``rho`` over ``[0, rho_bound]``, >= 2.
+    rho_tol : float
+        Smallest rho cell of the bisection (length units), > 0.
+    n_free : int
+        Random guesses per line with ``z`` free (:func:`multistart`), >= 0.
+    n_heights : int
+        Stratified heights of the fixed-``z`` multi-start per line, >= 1.
+    n_starts : int
+        Random guesses per height, >= 1.
+    lm_iterations : int
+        Levenberg-Marquardt iterations of the multi-start, >= 1.
+    match_tol : float
+        Max-norm distance (rad) under which two states are the same, > 0.
+    probes : int
+        Heights per curve handed to the neighbour line, >= 1.
+    seed : int
+        Seed of the random guesses.
+    workers : int
+        Processes (>= 1; 1 = serial). Azimuths are distributed.
+    """
+
+    dphi: float = math.radians(2.0)
+    n_rho: int = 16
+    rho_tol: float = 0.02
+    n_free: int = 48
+    n_heights: int = 24
+    n_starts: int = 3
+    lm_iterations: int = 50
+    match_tol: float = 1e-4
+    probes: int = 3
+    seed: int = 0
+    workers: int = 1
+
+    def __post_init__(self):
+        def pos(name, v):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                    or v <= 0:
+                raise InputError(f"`{name}` must be a finite number > 0, got {v!r}")
+
+        def integer(name, v, lo):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+                raise InputError(f"`{name}` must be an integer >= {lo}, got {v!r}")
+
+        pos("dphi", self.dphi)
+        pos("rho_tol", self.rho_tol)
+        pos("match_tol", self.match_tol)
+        integer("n_rho", self.n_rho, 2)
+        integer("n_free", self.n_free, 0)
+        integer("n_heights", self.n_heights, 1)
+        integer("n_starts", self.n_starts, 1)
+        integer("lm_iterations", self.lm_iterations, 1)
+        integer("probes", self.probes, 1)
+        integer("seed", self.seed, 0)
+        integer("workers", self.workers, 1)
+
+
+@dataclass
+class Component:
+    """One connected solution curve (one explored diagram) of a line.
+
+    Attributes
+    ----------
+    z_lo, z_hi : float
+        Its range of ``z`` (signed, before clipping to the domain): the extreme
+        folds of the diagram.
+    probes : list of (float, ndarray)
+        States ``(z, u)`` on it, handed to the neighbour lines.
+    n_branches : int
+        Branches of its diagram.
+    """
+
+    z_lo: float
+    z_hi: float
+    probes: list = field(default_factory=list)
+    n_branches: int = 0
+
+
+@dataclass
+class Line:
+    """The reachable ``z`` set of one vertical line ``(phi, rho)``.
+
+    Attributes
+    ----------
+    phi, rho : float
+    intervals : list of (float, float)
+        Disjoint sorted intervals of reachable ``z`` in the domain (``z >= 0`` on a
+        mirror domain).
+    components : list of Component
+        The curves found.
+    depth : int
+        Bisection level of the line (0: the initial uniform grid).
+    seconds : float
+        Time spent on the line.
+    failures : list of str
+        Explorations that failed (reported, never hidden).
+    """
+
+    phi: float
+    rho: float
+    intervals: list
+    components: list
+    depth: int = 0
+    seconds: float = 0.0
+    failures: list = field(default_factory=list)
+
+    @property
+    def length(self) -> float:
+        """Total length of the intervals."""
+        return float(sum(hi - lo for lo, hi in self.intervals))
+
+
+@dataclass
+class Part:
+    """A connected part of the workspace (in one of two senses).
+
+    Attributes
+    ----------
+    sense : {"G", "assembly"}
+    volume : float
+        Its volume (all symmetric images included).
+    z_min, z_max, rho_min, rho_max : float
+        Its ranges on the fundamental domain.
+    upper : bool
+        Whether it holds the highest reachable point.
+    pose : (float, float, float)
+        A typical point ``(phi, rho, z)`` of it.
+    n_lines : int
+        Lines it crosses.
+    """
+
+    sense: str
+    volume: float
+    z_min: float
+    z_max: float
+    rho_min: float
+    rho_max: float
+    upper: bool
+    pose: tuple
+    n_lines: int
+
+    def to_dict(self) -> dict:
+        return {"sense": self.sense, "volume": self.volume, "z_min": self.z_min,
+                "z_max": self.z_max, "rho_min": self.rho_min, "rho_max": self.rho_max,
+                "upper": bool(self.upper), "pose": list(self.pose), "n_lines": self.n_lines}
+
+
+@dataclass
+class Workspace:
+    """Result of :func:`workspace`.
+
+    Attributes
+    ----------
+    volume, volume_error : float
+        Volume (all images of the fundamental domain) and its error estimate.
+    volume_coarse : float
+        The same rule on the coarse level.
+    z_max : float
+        Highest reachable ``z``; ``z_max_at`` its line ``(phi, rho)``.
+    rho_max : float
+        Largest radius of a non-empty line; ``rho_max_at`` = ``(phi, z)`` there (z: the
+        middle of its highest interval); ``rho_max_bracket`` the bracket of the edge.
+    lines : list of Line
+        Every line, by azimuth then radius.
+    phis : ndarray
+        The azimuth nodes.
+    parts : list of Part
+    multiplicity : int
+    seconds : float
+    empty : bool
+        True when no line holds a reachable point (the volume is then 0 and flagged).
+    """
+
+    volume: float
+    volume_error: float
+    volume_coarse: float
+    z_max: float
+    z_max_at: tuple
+    rho_max: float
+    rho_max_at: tuple
+    rho_max_bracket: tuple
+    lines: list
+    phis: np.ndarray
+    parts: list
+    multiplicity: int
+    seconds: float
+    empty: bool
+    options: WorkspaceOptions
+
+    @property
+    def n_lines(self) -> int:
+        return len(self.lines)
+
+    def lines_at(self, phi_index: int) -> list:
+        """The lines of the ``phi_index``-th azimuth, by radius."""
+        phi = self.phis[phi_index]
+        return [ln for ln in self.lines if ln.phi == phi]
+
+    def to_dict(self) -> dict:
+        return {"volume": self.volume, "volume_error": self.volume_error,
+                "volume_coarse": self.volume_coarse, "z_max": self.z_max,
+                "z_max_at": list(self.z_max_at), "rho_max": self.rho_max,
+                "rho_max_at": list(self.rho_max_at),
+                "rho_max_bracket": list(self.rho_max_bracket), "n_lines": self.n_lines,
+                "seconds": self.seconds, "multiplicity": self.multiplicity,
+                "empty": self.empty, "failures": sum(len(ln.failures) for ln in self.lines),
+                "parts": [p.to_dict() for p in self.parts]}
+
+
+# --- multi-start solves (vectorised Levenberg-Marquardt) ------------------------------
+def _batch_residual(mech, U, X, free):
+    n = mech.n
+    cols = [X[:, k] for k in range(X.shape[1])]
+    if free is not None:
+        cols[free] = U[:, n]
+    return np.stack(mech.constraints([U[:, j] for j in range(n)], cols), -1)
+
+
+def multistart(mech, X, guesses, iterations: int = 50, tol: float = 1e-9, free=None):
+    """Drive many guesses to solutions of ``C(u, X) = 0`` at once.
+
+    A vectorised Levenberg-Marquardt iteration on the model's closed-loop
+    equations, with the Jacobian by the complex step (exact to rounding).
+    With ``free = k`` the output coordinate ``X[k]`` is an unknown too (its
+    guess is ``X[:, k]``): the ``n`` equations in ``n + 1`` unknowns then
+    drive each guess to some point of the solution curves of the line, at
+    whatever height, which finds curves of small ``z`` extent as readily as
+    large ones.
+
+    Parameters
+    ----------
+    mech : models.Mechanism
+    X : (N, 3) array_like
+        Target output points.
+    guesses : (N, n) array_like
+        One starting state per target.
+    iterations : int
+    tol : float
+        Residual 2-norm under which a state is a solution.
+    free : int, optional
+        Index of a free output coordinate.
+
+    Returns
+    -------
+    U : (N, n) ndarray
+        Final states.
+    ok : (N,) bool ndarray
+        Whether each is a solution.
+    Xf : (N, 3) ndarray
+        The output points (the free coordinate as solved).
+    """
+    X = np.array(X, dtype=float)
+    U = np.array(guesses, dtype=float)
+    if free is not None:
+        U = np.concatenate([U, X[:, free:free + 1]], axis=1)
+    N, n = U.shape
+    if N == 0:
+        return U[:, :mech.n], np.zeros(0, bool), X
+    h = 1e-30
+    mu = np.full(N, 1e-2)
+    r = _batch_residual(mech, U, X, free)
+    cost = np.sum(r * r, -1)
+    eye = np.eye(n)
+    with np.errstate(all="ignore"):
+        for _ in range(iterations):
+            act = cost > tol * tol
+            if not act.any():
+                break
+            idx = np.nonzero(act)[0]
+            Ua, Xa, ra = U[idx], X[idx], r[idx]
+            J = np.empty((idx.size, r.shape[1], n))
+            for j in range(n):
+                Uc = Ua.astype(complex)
+                Uc[:, j] += 1j * h
+                J[:, :, j] = _batch_residual(mech, Uc, Xa, free).imag / h
+            JtJ = np.einsum("nki,nkj->nij", J, J)
+            g = np.einsum("nki,nk->ni", J, ra)
+            d = -np.linalg.solve(JtJ + mu[idx, None, None] * eye, g[..., None])[..., 0]
+            Un = Ua + d
+            rn = _batch_residual(mech, Un, Xa, free)
+            cn = np.sum(rn * rn, -1)
+            acc = np.isfinite(cn) & (cn < cost[idx])
+            U[idx[acc]] = Un[acc]
+            r[idx[acc]] = rn[acc]
+            cost[idx[acc]] = cn[acc]
+            mu[idx] = np.clip(np.where(acc, mu[idx] * 0.3, mu[idx] * 10.0), 1e-12, 1e8)
+    if free is not None:
+        X[:, free] = U[:, -1]
+    return U[:, :mech.n], np.sqrt(cost) <= tol, X
+
+
+def reachable_bruteforce(mech, points, n_starts: int = 200, seed: int = 0,
+                         iterations: int = 80) -> np.ndarray:
+    """Whether each point is reachable, by random multi-start solves only (no continuation).
+
+    Parameters
+    ----------
+    mech : models.Mechanism
+    points : (P, 3) array_like
+        Output points ``(x, y, z)``.
+    n_starts : int
+        Random joint-angle guesses (uniform in ``[-pi, pi)``) per point.
+
+    Returns
+    -------
+    (P,) bool ndarray
+    """
+    P = np.atleast_2d(np.asarray(points, float))
+    rng = np.random.default_rng(seed)
+    X = np.repeat(P, n_starts, axis=0)
+    G = rng.uniform(-np.pi, np.pi, (X.shape[0], mech.n))
+    _, ok, _ = multistart(mech, X, G, iterations=iterations)
+    return ok.reshape(P.shape[0], n_starts).any(axis=1)
+
+
+def check_symmetry(mech, n_points: int = 6, n_starts: int = 64, seed: int = 1,
+                   box: float | None = None) -> int:
+    """Check the declared symmetry at random points: solvable at X iff at its images.
+
+    Parameters
+    ----------
+    mech : models.Mechanism
+    n_points : int
+        Random points drawn among the reachable ones (found by multi-start).
+    box : float, optional
+        Half-width of the sampling cube (default: the z reach of the model).
+
+    Returns
+    -------
+    int
+        Number of reachable points checked (all of their images solved).
+
+    Raises
+    ------
+    InputError
+        If the model declares no symmetry.
+    NumericalError
+        If an image of a reachable point is not solvable.
+    """
+    sym = mech.symmetry()
+    if sym is None:
+        raise InputError(f"the model declares no symmetry ({mech.label()}.symmetry() is None)")
+    rng = np.random.default_rng(seed)
+    if box is None:
+        b = mech.lam_bounds(vertical(0.0, 0.0))
+        box = float(b[1]) if b is not None else 1.0
+    checked = 0
+    for _ in range(50):
+        cand = rng.uniform(-box, box, (32, 3))
+        ok = reachable_bruteforce(mech, cand, n_starts=n_starts, seed=int(rng.integers(1 << 30)))
+        for X in cand[ok]:
+            imgs = sym.images(X)
+            if not reachable_bruteforce(mech, imgs, n_starts=n_starts,
+                                        seed=int(rng.integers(1 << 30))).all():
+                raise NumericalError(f"the declared symmetry fails at X = {X.tolist()}: an "
+                                     "image is not solvable")
+            checked += 1
+            if checked >= n_points:
+                return checked
+    return checked
+
+
+# --- one line -------------------------------------------------------------------------
+def _wrap(d):
+    return (d + math.pi) % _TWO_PI - math.pi
+
+
+class _LineSolver:
+    """Computes lines of one mechanism; holds what they share."""
+
+    def __init__(self, mech, opts: WorkspaceOptions, z_mirror: bool, z_top: float, window):
+        self.mech = mech
+        self.opts = opts
+        self.z_mirror = z_mirror
+        self.z_top = z_top
+        self.window = window
+        self.periodic = np.array([p is not None for p in mech.joint_periods()])
+
+    def _same(self, u, v) -> bool:
+        d = np.asarray(u, float) - np.asarray(v, float)
+        d = np.where(self.periodic, _wrap(d), d)
+        return float(np.max(np.abs(d))) < self.opts.match_tol
+
+    def _samples(self, dg):
+        """Dense samples ``(m, n+1)`` of a diagram's curves, spaced <= 0.02 in arc-length."""
+        parts = []
+        for b in dg.branches:
+            br = b.branch
+            if len(br.segments):
+                parts.append(br.sample(max(2, int(math.ceil(br.length / 0.02)) + 1))[1])
+        return np.concatenate(parts) if parts else np.empty((0, self.mech.n + 1))
+
+    def _on_curve(self, samples, z, u) -> int | None:
+        """Index of the diagram through ``(u, z)``: within 0.025 (max-norm, modulo
+        the periods) of one of its dense samples (spaced <= 0.02)."""
+        per = np.append(self.periodic, False)
+        Uq = np.append(u, z)
+        for k, S in enumerate(samples):
+            if not len(S):
+                continue
+            d = S - Uq
+            d = np.where(per, _wrap(d), d)
+            if float(np.min(np.max(np.abs(d), axis=1))) < 0.025:
+                return k
+        return None
+
+    def seeds(self, phi, rho):
+        """Multi-start seeds ``[(z, u), ...]`` for the line: ``n_free`` guesses with
+        ``z`` free, and ``n_starts`` guesses at each of ``n_heights`` stratified
+        heights in ``(0, z_top)``."""
+        o = self.opts
+        key = (o.seed, int(round(phi * 1e9)), int(round(rho * 1e9)))
+        rng = np.random.default_rng(abs(hash(key)) % (1 << 63))
+        xy = [rho * math.cos(phi), rho * math.sin(phi)]
+        out = []
+        if o.n_free:
+            zf = rng.uniform(0.0, self.z_top, o.n_free)
+            X = np.array([xy + [z] for z in zf])
+            G = rng.uniform(-np.pi, np.pi, (X.shape[0], self.mech.n))
+            U, ok, Xf = multistart(self.mech, X, G, iterations=o.lm_iterations, free=2)
+            out += [(float(Xf[i, 2]), U[i]) for i in np.nonzero(ok)[0]]
+        heights = (np.arange(o.n_heights) + rng.uniform(0.0, 1.0, o.n_heights)) / o.n_heights \
+            * self.z_top
+        X = np.repeat(np.array([xy + [z] for z in heights]), o.n_starts, axis=0)
+        G = rng.uniform(-np.pi, np.pi, (X.shape[0], self.mech.n))
+        U, ok, _ = multistart(self.mech, X, G, iterations=o.lm_iterations)
+        out += [(float(X[i, 2]), U[i]) for i in np.nonzero(ok)[0]]
+        return out
+
+    def line(self, phi, rho, neighbour_probes=(), depth=0) -> Line:
+        t0 = time.perf_counter()
+        problem = self.mech.problem(vertical(rho, phi))
+        diagrams, failures = [], []
+        candidates = [(z, u, True) for z, u in neighbour_probes] + \
+                     [(z, u, False) for z, u in self.seeds(phi, rho)]
+        seen, samples = [], []
+        for z, u, polish in candidates:
+            try:
+                u = solve(problem, z, u, tol=1e-11, maxiter=12 if polish else 20)
+            except NumericalError:
+                continue
+            if any(z == zs and self._same(u, us) for zs, us in seen):
+                continue
+            seen.append((z, u))
+            if self._on_curve(samples, z, u) is not None:
+                continue
+            try:
+                dg = explore(problem, u, z, lam_range=self.window)
+            except FlexkinError as e:
+                failures.append(f"explore from z = {z:.6g}: {e}")
+                continue
+            diagrams.append(dg)
+            samples.append(self._samples(dg))
+        comps = [self._component(dg) for dg in diagrams]
+        intervals = self._intervals(comps)
+        return Line(phi=float(phi), rho=float(rho), intervals=intervals, components=comps,
+                    depth=depth, seconds=time.perf_counter() - t0, failures=failures)
+
+    def _component(self, dg) -> Component:
+        lo, hi = math.inf, -math.inf
+        for b in dg.branches:
+            br = b.branch
+            cand = [f.lam for f in br.folds]
+            if len(br.segments):
+                cand += [float(br.start[-1]), float(br.end[-1])]
+            if cand:
+                lo, hi = min(lo, min(cand)), max(hi, max(cand))
+        for p in dg.points:
+            lo, hi = min(lo, p.lam), max(hi, p.lam)
+        probes = []
+        zs = lo + (hi - lo) * (np.arange(self.opts.probes) + 0.5) / self.opts.probes
+        for z in zs:
+            for b in dg.branches:
+                us = b.branch.at_lam(float(z))
+                if len(us):
+                    probes.append((float(z), np.array(us[0])))
+                    break
+        return Component(z_lo=float(lo), z_hi=float(hi), probes=probes,
+                         n_branches=len(dg.branches))
+
+    def _intervals(self, comps):
+        iv = []
+        for c in comps:
+            lo, hi = c.z_lo, c.z_hi
+            if self.z_mirror:
+                if hi <= 0.0 and lo < 0.0:
+                    lo, hi = -hi, -lo
+                lo = max(lo, 0.0)
+                if hi < lo:
+                    continue
+            iv.append((lo, hi))
+        return _merge(iv)
+
+
+def _setup(mech, opts, domain):
+    """Domain, reach and z window of a workspace computation (see :func:`workspace`)."""
+    if domain is None:
+        sym = mech.symmetry()
+        if sym is None:
+            raise InputError(f"the model declares no symmetry ({mech.label()}.symmetry() is "
+                             "None): pass `domain={'phi_range': (0, 2*pi), 'z_mirror': False, "
+                             "'multiplicity': 1}` for the full domain")
+        phi_range, z_mirror, mult = sym.phi_range, sym.z_mirror, sym.multiplicity
+    else:
+        try:
+            phi_range = tuple(float(v) for v in domain["phi_range"])
+            z_mirror = bool(domain["z_mirror"])
+            mult = int(domain["multiplicity"])
+        except (KeyError, TypeError, ValueError) as e:
+            raise InputError(f"`domain` must have phi_range, z_mirror and multiplicity, got "
+                             f"{domain!r}") from e
+    bounds = mech.lam_bounds(vertical(0.0, 0.0))
+    if bounds is None:
+        raise InputError(f"{mech.label()} does not know its reach on a vertical path "
+                         "(lam_bounds)")
+    z_top = float(bounds[1])
+    window = mech.default_lam_range(vertical(0.0, 0.0))
+    return phi_range, z_mirror, mult, z_top, window
+
+
+def compute_line(mech, phi: float, rho: float, options: WorkspaceOptions | None = None, *,
+                 domain=None, neighbour_probes=()) -> Line:
+    """The reachable ``z`` set of the single vertical line ``(phi, rho)``.
+
+    Parameters
+    ----------
+    mech : models.Mechanism
+    phi, rho : float
+    options : WorkspaceOptions, optional
+    domain : dict, optional
+        As for :func:`workspace` (decides whether ``z`` is clipped to ``z >= 0``).
+    neighbour_probes : sequence of (z, u)
+        Extra seeds (states of a neighbour line).
+
+    Returns
+    -------
+    Line
+    """
+    opts = options if options is not None else WorkspaceOptions()
+    _, z_mirror, _, z_top, window = _setup(mech, opts, domain)
+    return _LineSolver(mech, opts, z_mirror, z_top, window).line(float(phi), float(rho),
+                                                                neighbour_probes)
+
+
+def _merge(iv, tol=1e-9):
+    out = []
+    for lo, hi in sorted(iv):
+        if out and lo <= out[-1][1] + tol:
+            out[-1] = (out[-1][0], max(out[-1][1], hi))
+        else:
+            out.append((lo, hi))
+    return out
+
+
+def _structure(line: Line):
+    return len(line.intervals)
+
+
+def _column(args):
+    """All lines of one azimuth: the uniform rho grid, then bisection of cells
+    whose lines differ in structure. Returns the lines sorted by rho."""
+    solver, phi, rhos, axis = args
+    lines = []
+    prev = None
+    for rho in rhos:
+        if rho == 0.0 and axis is not None:  # the axis is one line for every azimuth
+            prev = dataclasses.replace(axis, phi=float(phi))
+            lines.append(prev)
+            continue
+        probes = [p for c in prev.components for p in c.probes] if prev is not None else []
+        prev = solver.line(phi, rho, probes)
+        lines.append(prev)
+    tol = solver.opts.rho_tol
+    depth = 1
+    while True:
+        new = []
+        for a, b in zip(lines[:-1], lines[1:]):
+            if _structure(a) != _structure(b) and b.rho - a.rho > tol:
+                probes = [p for c in a.components for p in c.probes]
+                new.append(solver.line(phi, 0.5 * (a.rho + b.rho), probes, depth=depth))
+        if not new:
+            break
+        lines = sorted(lines + new, key=lambda ln: ln.rho)
+        depth += 1
+    return lines
+
+
+def _trapezoid_rho(lines, max_depth):
+    ls = [ln for ln in lines if ln.depth <= max_depth]
+    r = np.array([ln.rho for ln in ls])
+    f = np.array([ln.length for ln in ls]) * r
+    return float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(r)))
+
+
+def _trapezoid(x, y):
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(x)))
+
+
+def workspace(mech, options: WorkspaceOptions | None = None, *, domain=None,
+              callback=None) -> Workspace:
+    """The reachable workspace of the mechanism's output point (see the module notes).
+
+    Parameters
+    ----------
+    mech : models.Mechanism
+        A model with the vertical path ``lam = z`` and a known reach
+        (:meth:`~models.base.Mechanism.lam_bounds` of ``vertical()``).
+    options : WorkspaceOptions, optional
+    domain : dict, optional
+        ``{"phi_range": (lo, hi), "z_mirror": bool, "multiplicity": int}``: the
+        domain to compute on when the model declares no symmetry (or to
+        override it).
+    callback : callable, optional
+        ``callback(lines_done, lines_total_estimate)`` after each azimuth.
+
+    Returns
+    -------
+    Workspace
+
+    Raises
+    ------
+    InputError
+        If the model declares no symmetry and no ``domain`` is given, or the
+        grid is too coarse (fewer than 2 azimuths or a rho step above the reach).
+    """
+    opts = options if options is not None else WorkspaceOptions()
+    if not isinstance(opts, WorkspaceOptions):
+        raise InputError(f"`options` must be a WorkspaceOptions, got {type(opts).__name__}")
+    t0 = time.perf_counter()
+    phi_range, z_mirror, mult, z_top, window = _setup(mech, opts, domain)
+    rb = mech.lam_bounds(_radial_probe())
+    rho_bound = float(rb[1]) if rb is not None else 2.0 * z_top
+    width = phi_range[1] - phi_range[0]
+    n_phi = max(1, int(math.ceil(width / opts.dphi - 1e-9)))
+    if opts.dphi > width:
+        raise InputError(f"`dphi` = {opts.dphi!r} is wider than the azimuth sector "
+                         f"{width!r}: the grid resolves nothing")
+    phis = np.linspace(phi_range[0], phi_range[1], n_phi + 1)
+    rhos = np.linspace(0.0, rho_bound, opts.n_rho + 1)
+    solver = _LineSolver(mech, opts, z_mirror, z_top, window)
+    axis = solver.line(float(phis[0]), 0.0)
+    jobs = [(solver, float(phi), rhos, axis) for phi in phis]
+    columns = []
+    if opts.workers > 1:
+        with ProcessPoolExecutor(max_workers=opts.workers) as ex:
+            for col in ex.map(_column, jobs):
+                columns.append(col)
+                if callback is not None:
+                    callback(sum(len(c) for c in columns), len(phis))
+    else:
+        for job in jobs:
+            columns.append(_column(job))
+            if callback is not None:
+                callback(sum(len(c) for c in columns), len(phis))
+    lines = [ln for col in columns for ln in col]
+    max_depth = max(ln.depth for ln in lines)
+    inner = [_trapezoid_rho(col, max_depth) for col in columns]
+    V = mult * _trapezoid(phis, inner)
+    inner_c = [_trapezoid_rho(col, max(max_depth - 1, 0)) for col in columns[::2]]
+    phis_c = phis[::2]
+    if len(phis_c) >= 2 and phis_c[-1] == phis[-1]:
+        Vc = mult * _trapezoid(phis_c, inner_c)
+    else:  # an odd number of azimuth steps: coarse level in rho only
+        Vc = mult * _trapezoid(phis, [_trapezoid_rho(col, max(max_depth - 1, 0))
+                                      for col in columns])
+    nonempty = [ln for ln in lines if ln.intervals]
+    empty = not nonempty
+    if empty:
+        zmax, zat, rmax, rat, rbr = 0.0, (math.nan, math.nan), 0.0, (math.nan, math.nan), \
+            (math.nan, math.nan)
+    else:
+        top = max(nonempty, key=lambda ln: ln.intervals[-1][1])
+        zmax, zat = top.intervals[-1][1], (top.phi, top.rho)
+        far = max(nonempty, key=lambda ln: ln.rho)
+        rmax = far.rho
+        rat = (far.phi, 0.5 * sum(far.intervals[-1]))
+        col = next(c for c in columns if c[0].phi == far.phi)
+        after = [ln.rho for ln in col if ln.rho > far.rho]
+        rbr = (far.rho, min(after) if after else math.inf)
+    ws = Workspace(volume=V, volume_error=abs(V - Vc), volume_coarse=Vc, z_max=zmax,
+                   z_max_at=zat, rho_max=rmax, rho_max_at=rat, rho_max_bracket=rbr,
+                   lines=lines, phis=phis, parts=[], multiplicity=mult,
+                   seconds=0.0, empty=empty, options=opts)
+    ws.seconds = time.perf_counter() - t0
+    return ws
+
+
+def _radial_probe():
+    from ..models.paths import radial
+
+    return radial(0.0, 0.0)

@@ -1,0 +1,104 @@
+"""Reachable workspace (design.workspace): symmetry declaration, line intervals
+against an independent brute force, volume and parts."""
+
+import math
+
+import numpy as np
+import pytest
+
+from flexkin.design.workspace import (WorkspaceOptions, check_symmetry, compute_line,
+                                      reachable_bruteforce, workspace)
+from flexkin.errors import InputError, NumericalError
+from flexkin.models import ThreeUS
+from flexkin.models.base import Symmetry
+
+
+class _NoSymmetry(ThreeUS):
+    def symmetry(self):
+        return None
+
+
+class _WrongSymmetry(ThreeUS):
+    """Declares the rotation by pi/2 (not a symmetry of the 3-US)."""
+
+    def symmetry(self):
+        c, s = 0.0, 1.0
+        Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        return Symmetry(phi_range=(0.0, math.pi / 2), z_mirror=False,
+                        matrices=(np.eye(3), Rz, Rz @ Rz, Rz @ Rz @ Rz))
+
+
+def test_three_us_declares_twelve_symmetries():
+    sym = ThreeUS().symmetry()
+    assert sym.multiplicity == 12
+    assert sym.phi_range == pytest.approx((0.0, math.pi / 3))
+    assert sym.z_mirror
+    # the images of a point of the domain's interior are 12 distinct points
+    imgs = sym.images([3.0, 1.0, 2.0])
+    assert len({tuple(np.round(p, 9)) for p in imgs}) == 12
+
+
+def test_symmetry_checked_numerically():
+    assert check_symmetry(ThreeUS(), n_points=3) == 3
+
+
+def test_wrong_symmetry_is_detected():
+    with pytest.raises(NumericalError, match="symmetry fails"):
+        check_symmetry(_WrongSymmetry(), n_points=8, seed=2)
+
+
+def test_no_symmetry_needs_a_domain():
+    with pytest.raises(InputError, match="declares no symmetry"):
+        workspace(_NoSymmetry())
+    with pytest.raises(InputError, match="declares no symmetry"):
+        check_symmetry(_NoSymmetry())
+
+
+def test_options_validated():
+    with pytest.raises(InputError, match="`n_rho`"):
+        WorkspaceOptions(n_rho=1)
+    with pytest.raises(InputError, match="`dphi`"):
+        WorkspaceOptions(dphi=-1.0)
+    with pytest.raises(InputError, match="resolves nothing"):
+        workspace(ThreeUS(), WorkspaceOptions(dphi=2.0))
+
+
+def test_axis_line_reaches_L_exactly():
+    # on the axis the screw motion turns at z = L (Appendix B): the interval end is
+    # that fold, located on the Taylor segments
+    m = ThreeUS(10.0, math.pi / 2)
+    ln = compute_line(m, 0.0, 0.0)
+    assert len(ln.intervals) == 1
+    lo, hi = ln.intervals[0]
+    assert lo == 0.0
+    assert abs(hi - m.L) < 1e-8
+    assert not ln.failures
+
+
+def _compare_with_bruteforce(m, lines, n_z, n_starts, band):
+    zs = np.linspace(0.03, m.L - 0.03, n_z)
+    for phi, rho in lines:
+        ln = compute_line(m, phi, rho)
+        P = np.array([[rho * math.cos(phi), rho * math.sin(phi), z] for z in zs])
+        bf = reachable_bruteforce(m, P, n_starts=n_starts, seed=7)
+        for z, found in zip(zs, bf):
+            d_in = max((min(z - lo, hi - z) for lo, hi in ln.intervals), default=-math.inf)
+            if found:  # every point the brute force reaches is in a computed interval
+                assert d_in >= -1e-6, (phi, rho, z, ln.intervals)
+            elif d_in > band:  # and points well inside an interval are solvable
+                pytest.fail(f"z = {z} inside {ln.intervals} at (phi, rho) = ({phi}, {rho}) "
+                            "but the brute force finds no solution")
+
+
+def test_lines_match_bruteforce_quick():
+    m = ThreeUS(10.0, math.pi / 2)
+    _compare_with_bruteforce(m, [(0.5, 5.0), (0.15, 8.0), (0.9, 10.0)], 16, 120, 0.02)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("alpha", [math.pi / 2, 2 * math.pi / 3])
+def test_lines_match_bruteforce_grid(alpha):
+    m = ThreeUS(10.0, alpha)
+    rmax = 1.2 * m.L
+    lines = [(phi, rho) for phi in (0.05, 0.5, 1.0) for rho in np.linspace(0.7, rmax, 6)]
+    _compare_with_bruteforce(m, lines, 30, 200, 0.02)
