@@ -163,12 +163,16 @@ class Component:
         States ``(z, u)`` on it, handed to the neighbour lines.
     n_branches : int
         Branches of its diagram.
+    samples : ndarray (m, n+1), optional
+        A coarse sample of the curve (lines of the uniform grid only), to match
+        probes from the neighbouring azimuths.
     """
 
     z_lo: float
     z_hi: float
     probes: list = field(default_factory=list)
     n_branches: int = 0
+    samples: np.ndarray | None = None
 
 
 @dataclass
@@ -189,6 +193,9 @@ class Line:
         Time spent on the line.
     failures : list of str
         Explorations that failed (reported, never hidden).
+    links : list of ((line key, component), component)
+        Curves of neighbour lines whose states, solved on this line, landed on
+        this line's curve of the given index.
     """
 
     phi: float
@@ -198,6 +205,11 @@ class Line:
     depth: int = 0
     seconds: float = 0.0
     failures: list = field(default_factory=list)
+    links: list = field(default_factory=list)
+
+    @property
+    def key(self) -> tuple:
+        return (self.phi, self.rho)
 
     @property
     def length(self) -> float:
@@ -222,6 +234,8 @@ class Part:
         A typical point ``(phi, rho, z)`` of it.
     n_lines : int
         Lines it crosses.
+    members : list of ((phi, rho), (z_lo, z_hi))
+        Its intervals, line by line (not in :meth:`to_dict`).
     """
 
     sense: str
@@ -233,6 +247,7 @@ class Part:
     upper: bool
     pose: tuple
     n_lines: int
+    members: list = field(default_factory=list, repr=False)
 
     def to_dict(self) -> dict:
         return {"sense": self.sense, "volume": self.volume, "z_min": self.z_min,
@@ -522,34 +537,43 @@ class _LineSolver:
         out += [(float(X[i, 2]), U[i]) for i in np.nonzero(ok)[0]]
         return out
 
-    def line(self, phi, rho, neighbour_probes=(), depth=0) -> Line:
+    def line(self, phi, rho, neighbour_probes=(), depth=0, keep_samples=False) -> Line:
+        """One line. ``neighbour_probes``: ``(z, u)`` or ``(z, u, tag)``; the tag of
+        every probe that lands on a curve is recorded in ``Line.links``."""
         t0 = time.perf_counter()
         problem = self.mech.problem(vertical(rho, phi))
-        diagrams, failures = [], []
-        candidates = [(z, u, True) for z, u in neighbour_probes] + \
-                     [(z, u, False) for z, u in self.seeds(phi, rho)]
+        diagrams, failures, links = [], [], []
+        candidates = [(p[0], p[1], p[2] if len(p) > 2 else None) for p in neighbour_probes]
+        candidates += [(z, u, False) for z, u in self.seeds(phi, rho)]
         seen, samples = [], []
-        for z, u, polish in candidates:
+        for z, u, tag in candidates:
             try:
-                u = solve(problem, z, u, tol=1e-11, maxiter=12 if polish else 20)
+                u = solve(problem, z, u, tol=1e-11, maxiter=20 if tag is False else 12)
             except NumericalError:
                 continue
-            if any(z == zs and self._same(u, us) for zs, us in seen):
-                continue
-            seen.append((z, u))
-            if self._on_curve(samples, z, u) is not None:
-                continue
-            try:
-                dg = explore(problem, u, z, lam_range=self.window)
-            except FlexkinError as e:
-                failures.append(f"explore from z = {z:.6g}: {e}")
-                continue
-            diagrams.append(dg)
-            samples.append(self._samples(dg))
+            k = self._on_curve(samples, z, u)
+            if k is None:
+                if any(z == zs and self._same(u, us) for zs, us in seen):
+                    continue
+                seen.append((z, u))
+                try:
+                    dg = explore(problem, u, z, lam_range=self.window)
+                except FlexkinError as e:
+                    failures.append(f"explore from z = {z:.6g}: {e}")
+                    continue
+                diagrams.append(dg)
+                samples.append(self._samples(dg))
+                k = len(diagrams) - 1
+            if tag not in (None, False):
+                links.append((tag, k))
         comps = [self._component(dg) for dg in diagrams]
+        if keep_samples:
+            for c, S in zip(comps, samples):
+                c.samples = S[::5].astype(np.float32)
         intervals = self._intervals(comps)
         return Line(phi=float(phi), rho=float(rho), intervals=intervals, components=comps,
-                    depth=depth, seconds=time.perf_counter() - t0, failures=failures)
+                    depth=depth, seconds=time.perf_counter() - t0, failures=failures,
+                    links=links)
 
     def _component(self, dg) -> Component:
         lo, hi = math.inf, -math.inf
@@ -651,6 +675,10 @@ def _structure(line: Line):
     return len(line.intervals)
 
 
+def _probes(line):
+    return [(z, u, (line.key, i)) for i, c in enumerate(line.components) for z, u in c.probes]
+
+
 def _column(args):
     """All lines of one azimuth: the uniform rho grid, then bisection of cells
     whose lines differ in structure. Returns the lines sorted by rho."""
@@ -659,11 +687,11 @@ def _column(args):
     prev = None
     for rho in rhos:
         if rho == 0.0 and axis is not None:  # the axis is one line for every azimuth
-            prev = dataclasses.replace(axis, phi=float(phi))
+            prev = dataclasses.replace(axis, phi=float(phi), links=list(axis.links))
             lines.append(prev)
             continue
-        probes = [p for c in prev.components for p in c.probes] if prev is not None else []
-        prev = solver.line(phi, rho, probes)
+        prev = solver.line(phi, rho, _probes(prev) if prev is not None else [],
+                           keep_samples=True)
         lines.append(prev)
     tol = solver.opts.rho_tol
     depth = 1
@@ -671,13 +699,176 @@ def _column(args):
         new = []
         for a, b in zip(lines[:-1], lines[1:]):
             if _structure(a) != _structure(b) and b.rho - a.rho > tol:
-                probes = [p for c in a.components for p in c.probes]
-                new.append(solver.line(phi, 0.5 * (a.rho + b.rho), probes, depth=depth))
+                new.append(solver.line(phi, 0.5 * (a.rho + b.rho), _probes(a) + _probes(b),
+                                       depth=depth, keep_samples=True))
         if not new:
             break
         lines = sorted(lines + new, key=lambda ln: ln.rho)
         depth += 1
+    # continuation the other way: from each line to the one before it
+    for a, b in zip(lines[:-1], lines[1:]):
+        for (tag, (_, k)) in _match(solver, b, a):
+            a.links.append((tag, k))
+    for ln in lines:
+        ln.links = sorted(set(ln.links), key=repr)
+        if ln.depth > 0:
+            for c in ln.components:
+                c.samples = None
     return lines
+
+
+class _Union:
+    def __init__(self):
+        self.parent = {}
+
+    def find(self, a):
+        self.parent.setdefault(a, a)
+        while self.parent[a] != a:
+            self.parent[a] = self.parent[self.parent[a]]
+            a = self.parent[a]
+        return a
+
+    def union(self, a, b):
+        ra, rb = self.find(a), self.find(b)
+        if ra != rb:
+            self.parent[max(ra, rb)] = min(ra, rb)
+
+
+def _neighbour_pairs(columns):
+    """Pairs of neighbouring lines: consecutive radii of an azimuth, and equal radii of
+    consecutive azimuths."""
+    pairs = []
+    for col in columns:
+        pairs += list(zip(col[:-1], col[1:]))
+    for ca, cb in zip(columns[:-1], columns[1:]):
+        by_rho = {ln.rho: ln for ln in cb}
+        pairs += [(a, by_rho[a.rho]) for a in ca if a.rho in by_rho]
+    return pairs
+
+
+def _clip(solver, comp):
+    iv = solver._intervals([comp])
+    return iv[0] if iv else None
+
+
+def _match(solver, a, b):
+    """Links from the curves of line ``a`` to those of line ``b``: the middle probe of
+    every curve of ``a``, solved on ``b`` at the same height, matched to the nearest
+    coarse sample (within 0.15, modulo the periods) of ``b``'s curves."""
+    if not b.components or any(c.samples is None for c in b.components):
+        return []
+    per = np.append(solver.periodic, False)
+    problem = solver.mech.problem(vertical(b.rho, b.phi))
+    links = []
+    for i, c in enumerate(a.components):
+        if not c.probes:
+            continue
+        z, u = c.probes[len(c.probes) // 2]
+        try:
+            v = solve(problem, z, u, tol=1e-10, maxiter=12)
+        except NumericalError:
+            continue
+        q = np.append(v, z)
+        best, arg = math.inf, None
+        for j, cb in enumerate(b.components):
+            d = cb.samples - q
+            d = np.where(per, _wrap(d), d)
+            dist = float(np.min(np.max(np.abs(d), axis=1)))
+            if dist < best:
+                best, arg = dist, j
+        if arg is not None and best < 0.15:
+            links.append(((a.key, i), (b.key, arg)))
+    return links
+
+
+def _cross_links(solver, columns):
+    """Assembly links between consecutive azimuths, at their common radii."""
+    links = []
+    for ca, cb in zip(columns[:-1], columns[1:]):
+        by_rho = {ln.rho: ln for ln in cb}
+        for a in ca:
+            b = by_rho.get(a.rho)
+            if b is not None:
+                links += _match(solver, a, b)
+    return links
+
+
+def _parts(solver, columns, phis, mult, top_key):
+    """Parts in the two senses (see the module notes)."""
+    lines = [ln for col in columns for ln in col]
+    pairs = _neighbour_pairs(columns)
+    axis = [ln for ln in lines if ln.rho == 0.0]
+    out = []
+    # (a) connected sets of G in z > 0
+    uf = _Union()
+    members = {}
+    for ln in lines:
+        for i, (lo, hi) in enumerate(ln.intervals):
+            if hi > 0.0:
+                uf.find((ln.key, i))
+                members[(ln.key, i)] = (ln, (lo, hi))
+    for a, b in pairs:
+        for i, (lo1, hi1) in enumerate(a.intervals):
+            for j, (lo2, hi2) in enumerate(b.intervals):
+                if hi1 > 0 and hi2 > 0 and max(lo1, lo2) <= min(hi1, hi2):
+                    uf.union((a.key, i), (b.key, j))
+    for a, b in zip(axis[:-1], axis[1:]):
+        for i in range(min(len(a.intervals), len(b.intervals))):
+            uf.union((a.key, i), (b.key, i))
+    out += _collect("G", uf, members, columns, phis, mult, top_key)
+    # (b) assembly modes: curves continued into each other
+    uf = _Union()
+    members = {}
+    for ln in lines:
+        for i, c in enumerate(ln.components):
+            iv = _clip(solver, c)
+            if iv is not None and iv[1] > 0.0:
+                uf.find((ln.key, i))
+                members[(ln.key, i)] = (ln, iv)
+    for ln in lines:
+        for tag, k in ln.links:
+            if tag in members and (ln.key, k) in members:
+                uf.union(tag, (ln.key, k))
+    for a, b in zip(axis[:-1], axis[1:]):
+        for i in range(min(len(a.components), len(b.components))):
+            if (a.key, i) in members and (b.key, i) in members:
+                uf.union((a.key, i), (b.key, i))
+    for x, y in _cross_links(solver, columns):
+        if x in members and y in members:
+            uf.union(x, y)
+    out += _collect("assembly", uf, members, columns, phis, mult, top_key)
+    return out
+
+
+def _collect(sense, uf, members, columns, phis, mult, top_key):
+    groups = {}
+    for node, (ln, iv) in members.items():
+        groups.setdefault(uf.find(node), []).append((ln, iv))
+    parts = []
+    for nodes in groups.values():
+        per_line = {}
+        for ln, iv in nodes:
+            per_line.setdefault(ln.key, []).append(iv)
+        length = {k: sum(hi - lo for lo, hi in _merge(v)) for k, v in per_line.items()}
+        inner = []
+        for col in columns:
+            r = np.array([ln.rho for ln in col])
+            f = np.array([length.get(ln.key, 0.0) for ln in col]) * r
+            inner.append(_trapezoid(r, f))
+        vol = mult * _trapezoid(phis, inner) if len(phis) > 1 else 0.0
+        zs = [v for _, iv in nodes for v in iv]
+        rs = [ln.rho for ln, _ in nodes]
+        ln_big, iv_big = max(nodes, key=lambda t: t[1][1] - t[1][0])
+        upper = any(ln.key == top_key[0] and abs(iv[1] - top_key[1]) < 1e-12
+                    for ln, iv in nodes)
+        parts.append(Part(sense=sense, volume=float(vol), z_min=float(min(zs)),
+                          z_max=float(max(zs)), rho_min=float(min(rs)), rho_max=float(max(rs)),
+                          upper=bool(upper),
+                          pose=(ln_big.phi, ln_big.rho, 0.5 * (iv_big[0] + iv_big[1])),
+                          n_lines=len(per_line),
+                          members=[(ln.key, iv) for ln, iv in nodes]))
+    parts.sort(key=lambda p: -p.volume)
+    return parts
 
 
 def _trapezoid_rho(lines, max_depth):
@@ -734,7 +925,7 @@ def workspace(mech, options: WorkspaceOptions | None = None, *, domain=None,
     phis = np.linspace(phi_range[0], phi_range[1], n_phi + 1)
     rhos = np.linspace(0.0, rho_bound, opts.n_rho + 1)
     solver = _LineSolver(mech, opts, z_mirror, z_top, window)
-    axis = solver.line(float(phis[0]), 0.0)
+    axis = solver.line(float(phis[0]), 0.0, keep_samples=True)
     jobs = [(solver, float(phi), rhos, axis) for phi in phis]
     columns = []
     if opts.workers > 1:
@@ -773,9 +964,10 @@ def workspace(mech, options: WorkspaceOptions | None = None, *, domain=None,
         col = next(c for c in columns if c[0].phi == far.phi)
         after = [ln.rho for ln in col if ln.rho > far.rho]
         rbr = (far.rho, min(after) if after else math.inf)
+    parts = [] if empty else _parts(solver, columns, phis, mult, (zat, zmax))
     ws = Workspace(volume=V, volume_error=abs(V - Vc), volume_coarse=Vc, z_max=zmax,
                    z_max_at=zat, rho_max=rmax, rho_max_at=rat, rho_max_bracket=rbr,
-                   lines=lines, phis=phis, parts=[], multiplicity=mult,
+                   lines=lines, phis=phis, parts=parts, multiplicity=mult,
                    seconds=0.0, empty=empty, options=opts)
     ws.seconds = time.perf_counter() - t0
     return ws

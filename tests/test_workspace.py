@@ -102,3 +102,48 @@ def test_lines_match_bruteforce_grid(alpha):
     rmax = 1.2 * m.L
     lines = [(phi, rho) for phi in (0.05, 0.5, 1.0) for rho in np.linspace(0.7, rmax, 6)]
     _compare_with_bruteforce(m, lines, 30, 200, 0.02)
+
+
+def test_small_workspace_invariants():
+    # a thin sector on a coarse grid: the G parts partition the volume, the upper
+    # part holds the axis fold z = L, the empty far lines are really empty
+    m = ThreeUS(10.0, math.pi / 2)
+    dom = {"phi_range": (0.0, 0.05), "z_mirror": True, "multiplicity": 1}
+    ws = workspace(m, WorkspaceOptions(dphi=0.05, n_rho=3, rho_tol=4.0), domain=dom)
+    assert not ws.empty and ws.n_lines >= 8
+    assert abs(ws.z_max - m.L) < 1e-8 and ws.z_max_at[1] == 0.0
+    g = [p for p in ws.parts if p.sense == "G"]
+    assert sum(p.volume for p in g) == pytest.approx(ws.volume, rel=1e-12)
+    assert sum(p.upper for p in g) == 1
+    upper = next(p for p in g if p.upper)
+    assert upper.z_max == pytest.approx(m.L, abs=1e-8)
+    for p in ws.parts:
+        assert 0.0 <= p.volume <= ws.volume * (1 + 1e-12)
+    # beyond rho_max every line is empty; the brute force agrees at the far node
+    far = max(ln.rho for ln in ws.lines)
+    assert ws.rho_max < far
+    P = [[far, 0.0, z] for z in np.linspace(0.0, m.L, 8)]
+    assert not reachable_bruteforce(m, P, n_starts=60).any()
+    d = ws.to_dict()
+    for key in ("volume", "volume_error", "z_max", "rho_max", "rho_max_at", "n_lines",
+                "seconds", "parts"):
+        assert key in d
+
+
+@pytest.mark.slow
+def test_volume_against_monte_carlo_bruteforce():
+    # Monte Carlo volume of the fundamental domain by brute-force reachability (no
+    # continuation), compared within 3 sigma + the workspace's own error estimate
+    m = ThreeUS(10.0, math.pi / 2)
+    ws = workspace(m, WorkspaceOptions(dphi=math.radians(10), workers=2))
+    rng = np.random.default_rng(5)
+    N, rmax, zmax = 3000, 13.0, m.L
+    r = rmax * np.sqrt(rng.uniform(0, 1, N))
+    ph = rng.uniform(0, math.pi / 3, N)
+    z = rng.uniform(0, zmax, N)
+    P = np.stack([r * np.cos(ph), r * np.sin(ph), z], -1)
+    hit = reachable_bruteforce(m, P, n_starts=80, seed=9)
+    box = 12 * (math.pi / 3) / 2 * rmax ** 2 * zmax
+    p = hit.mean()
+    V_mc, sd = box * p, box * math.sqrt(p * (1 - p) / N)
+    assert abs(ws.volume - V_mc) <= 3 * sd + ws.volume_error
