@@ -229,6 +229,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_diagram_parser(sub)
     from .metrics_cli import add_metrics_parser
     add_metrics_parser(sub)
+    from .workspace_cli import add_workspace_parser
+    add_workspace_parser(sub)
     return parser
 
 
