@@ -147,3 +147,19 @@ def test_volume_against_monte_carlo_bruteforce():
     p = hit.mean()
     V_mc, sd = box * p, box * math.sqrt(p * (1 - p) / N)
     assert abs(ws.volume - V_mc) <= 3 * sd + ws.volume_error
+
+
+@pytest.mark.slow
+def test_parallel_equals_serial():
+    # lines are seeded from a per-line random stream: the process pool gives the
+    # serial result exactly
+    m = ThreeUS(10.0, math.pi / 2)
+    dom = {"phi_range": (0.0, 0.04), "z_mirror": True, "multiplicity": 1}
+    kw = dict(dphi=0.02, n_rho=2, rho_tol=6.0)
+    a = workspace(m, WorkspaceOptions(workers=1, **kw), domain=dom)
+    b = workspace(m, WorkspaceOptions(workers=2, **kw), domain=dom)
+    assert a.n_lines == b.n_lines >= 6
+    assert [(ln.phi, ln.rho, ln.intervals) for ln in a.lines] == \
+        [(ln.phi, ln.rho, ln.intervals) for ln in b.lines]
+    assert a.volume == b.volume and a.volume_error == b.volume_error
+    assert [p.to_dict() for p in a.parts] == [p.to_dict() for p in b.parts]
