@@ -72,7 +72,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..continuation import explore, solve
+from ..continuation import Termination, explore, solve
 from ..errors import FlexkinError, InputError, NumericalError
 from ..models.paths import vertical
 
@@ -82,6 +82,8 @@ __all__ = ["WorkspaceOptions", "Component", "Line", "Part", "Workspace", "worksp
 log = logging.getLogger(__name__)
 
 _TWO_PI = 2.0 * math.pi
+# how a branch of a line's diagram may end without leaving its z range unknown
+_COMPLETE = (Termination.CLOSED, Termination.BIFURCATION, Termination.LAM_RANGE)
 
 
 @dataclass(frozen=True)
@@ -563,6 +565,10 @@ class _LineSolver:
                     continue
                 diagrams.append(dg)
                 samples.append(self._samples(dg))
+                for b in dg.branches:
+                    if b.branch.termination not in _COMPLETE:
+                        failures.append(f"a branch from z = {z:.6g} stopped: "
+                                        f"{b.branch.termination.value}")
                 k = len(diagrams) - 1
             if tag not in (None, False):
                 links.append((tag, k))
