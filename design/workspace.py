@@ -565,6 +565,9 @@ class _LineSolver:
                     continue
                 diagrams.append(dg)
                 samples.append(self._samples(dg))
+                if dg.meta.get("failed_rays"):
+                    failures.append(f"explore from z = {z:.6g}: {dg.meta['failed_rays']} "
+                                    "tangent rays could not be followed")
                 for b in dg.branches:
                     if b.branch.termination not in _COMPLETE:
                         failures.append(f"a branch from z = {z:.6g} stopped: "
