@@ -94,7 +94,7 @@ class WorkspaceOptions:
     ----------
     dphi : float
         Azimuth step (rad), > 0 (default 2 degrees, as in the paper); the sector
-        is divided into ``ceil(width / dphi)`` equal steps.
+        is divided into ``ceil(width / dphi)`` equal steps, rounded up to even.
     n_rho : int
         Number of initial uniform steps in ``rho`` over ``[0, rho_bound]``, >= 2.
     rho_tol : float
@@ -563,6 +563,10 @@ class _LineSolver:
                 except FlexkinError as e:
                     failures.append(f"explore from z = {z:.6g}: {e}")
                     continue
+                if not dg.branches:
+                    failures.append(f"explore from z = {z:.6g}: no branch could be traced "
+                                    "(the point is not counted)")
+                    continue
                 diagrams.append(dg)
                 samples.append(self._samples(dg))
                 if dg.meta.get("failed_rays"):
@@ -780,6 +784,8 @@ def _match(solver, a, b):
         q = np.append(v, z)
         best, arg = math.inf, None
         for j, cb in enumerate(b.components):
+            if not len(cb.samples):
+                continue
             d = cb.samples - q
             d = np.where(per, _wrap(d), d)
             dist = float(np.min(np.max(np.abs(d), axis=1)))
@@ -928,6 +934,7 @@ def workspace(mech, options: WorkspaceOptions | None = None, *, domain=None,
     rho_bound = float(rb[1]) if rb is not None else 2.0 * z_top
     width = phi_range[1] - phi_range[0]
     n_phi = max(1, int(math.ceil(width / opts.dphi - 1e-9)))
+    n_phi += n_phi % 2  # even: the coarse level (every second azimuth) ends on the sector's end
     if opts.dphi > width:
         raise InputError(f"`dphi` = {opts.dphi!r} is wider than the azimuth sector "
                          f"{width!r}: the grid resolves nothing")
@@ -954,11 +961,7 @@ def workspace(mech, options: WorkspaceOptions | None = None, *, domain=None,
     V = mult * _trapezoid(phis, inner)
     inner_c = [_trapezoid_rho(col, max(max_depth - 1, 0)) for col in columns[::2]]
     phis_c = phis[::2]
-    if len(phis_c) >= 2 and phis_c[-1] == phis[-1]:
-        Vc = mult * _trapezoid(phis_c, inner_c)
-    else:  # an odd number of azimuth steps: coarse level in rho only
-        Vc = mult * _trapezoid(phis, [_trapezoid_rho(col, max(max_depth - 1, 0))
-                                      for col in columns])
+    Vc = mult * _trapezoid(phis_c, inner_c)
     nonempty = [ln for ln in lines if ln.intervals]
     empty = not nonempty
     if empty:
