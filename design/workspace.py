@@ -579,7 +579,7 @@ class _LineSolver:
                 k = len(diagrams) - 1
             if tag not in (None, False):
                 links.append((tag, k))
-        comps = [self._component(dg) for dg in diagrams]
+        comps = [self._component(dg, failures) for dg in diagrams]
         if keep_samples:
             for c, S in zip(comps, samples):
                 c.samples = S[::5].astype(np.float32)
@@ -588,19 +588,26 @@ class _LineSolver:
                     depth=depth, seconds=time.perf_counter() - t0, failures=failures,
                     links=links)
 
-    def _component(self, dg) -> Component:
+    def _component(self, dg, failures) -> Component:
         lo, hi = math.inf, -math.inf
+        cand = [p.lam for p in dg.points]
         for b in dg.branches:
             br = b.branch
-            cand = [f.lam for f in br.folds]
+            cand += [f.lam for f in br.folds]
             if len(br.segments):
                 cand += [float(br.start[-1]), float(br.end[-1])]
-            if cand:
-                lo, hi = min(lo, min(cand)), max(hi, max(cand))
-        for p in dg.points:
-            lo, hi = min(lo, p.lam), max(hi, p.lam)
+        # the reach bounds every solution: a value beyond it is a numerical defect
+        reach = self.z_top * (1.0 + 1e-9) + 1e-12
+        bad = [c for c in cand if not abs(c) <= reach]
+        if bad:
+            failures.append(f"{len(bad)} fold/end values of z beyond the reach {self.z_top:g} "
+                            f"(e.g. {bad[0]:.6g}) ignored")
+        for c in cand:
+            if abs(c) <= reach:
+                lo, hi = min(lo, c), max(hi, c)
         probes = []
-        zs = lo + (hi - lo) * (np.arange(self.opts.probes) + 0.5) / self.opts.probes
+        zs = lo + (hi - lo) * (np.arange(self.opts.probes) + 0.5) / self.opts.probes \
+            if lo <= hi else []
         for z in zs:
             for b in dg.branches:
                 us = b.branch.at_lam(float(z))
@@ -614,6 +621,8 @@ class _LineSolver:
         iv = []
         for c in comps:
             lo, hi = c.z_lo, c.z_hi
+            if not lo <= hi:
+                continue
             if self.z_mirror:
                 if hi <= 0.0 and lo < 0.0:
                     lo, hi = -hi, -lo
