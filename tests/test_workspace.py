@@ -137,7 +137,7 @@ def test_volume_against_monte_carlo_bruteforce():
     m = ThreeUS(10.0, math.pi / 2)
     ws = workspace(m, WorkspaceOptions(dphi=math.radians(10), workers=2))
     rng = np.random.default_rng(5)
-    N, rmax, zmax = 3000, 13.0, m.L
+    N, rmax, zmax = 3000, 13.2, m.L
     r = rmax * np.sqrt(rng.uniform(0, 1, N))
     ph = rng.uniform(0, math.pi / 3, N)
     z = rng.uniform(0, zmax, N)
