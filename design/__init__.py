@@ -12,10 +12,14 @@ from .ranges import RangeFactor, gyrations, range_factor
 from .singularities import (ConstraintJacobians, SingularPoint, actuated_turning_points,
                             amplification, amplification_exponent, find_singularities,
                             one_sided_slopes)
+from .reachable import (Line, Part, Workspace, WorkspaceOptions, check_symmetry, compute_line,
+                        reachable_bruteforce, workspace)
 
 __all__ = [
     "Actuation", "ConstraintJacobians", "Metrics", "SingularPoint", "actuated_turning_points",
     "actuation_choices", "actuation_groups", "amplification", "amplification_exponent",
     "evaluate", "find_singularities", "make_actuation", "markdown_table", "one_sided_slopes",
     "RangeFactor", "gyrations", "range_factor",
+    "Line", "Part", "Workspace", "WorkspaceOptions", "check_symmetry", "compute_line",
+    "reachable_bruteforce", "workspace",
 ]
