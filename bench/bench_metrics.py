@@ -38,7 +38,7 @@ if str(ROOT) not in sys.path:
 
 import numpy as np  # noqa: E402
 
-from flexkin.continuation.explore import explore  # noqa: E402
+from flexkin.continuation import explore  # noqa: E402
 from flexkin.design import evaluate  # noqa: E402
 from flexkin.models import ThreeUS, circle, screw_motion_branches, screw_motion_state, vertical  # noqa: E402
 

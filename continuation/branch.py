@@ -543,8 +543,8 @@ class Branch:
 
     def _reject(self, kind, s, s_ref, U, t, label, res):
         """Keep a candidate whose refinement did not converge in :attr:`rejected`."""
-        log.warning("%s candidate at %s ~ %.6g on %s dropped: its refinement did not converge "
-                    "(residual %.3e)", kind, self.names[-1], float(U[-1]), self.name, res)
+        log.info("%s candidate at %s ~ %.6g on %s dropped: its refinement did not converge "
+                 "(residual %.3e)", kind, self.names[-1], float(U[-1]), self.name, res)
         self.rejected.append(SpecialPoint(
             kind + " candidate", s, U, t, label,
             {"residual": res, "converged": False, "s_polynomial": float(s),
