@@ -111,7 +111,8 @@ _PARTS_SINGULAR = [
     ("point-on-curve tests (explore_singular._on_curves)", "_on_curves", "exploration_singular.py", None),
     ("", "_on_curves", "/explore_singular.py", None),  # (the module's name before the rename)
     ("curve tracing (continue_singular)", "continue_singular", "singular.py", "explore_singular"),
-    ("start points (solve_singular)", "solve_singular", "singular.py", "explore_singular"),
+    ("start points (solve_singular)", "solve_singular", ("singular.py", "singular_solve.py"),
+     "explore_singular"),
 ]
 
 

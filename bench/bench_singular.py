@@ -89,7 +89,7 @@ def step_split(m, p, eps=1e-6, phi0=0.4):
             ("periodic closure test (singular._periodic_closure)",
              cum("_periodic_closure", "singular.py")),
             ("new extended problems (SingularCurveProblem.__init__)",
-             cum("__init__", "singular.py")),
+             cum("__init__", ("singular.py", "singular_system.py"))),
             ("whole ANM step (ANMContinuer.step)", cum("step", "anm.py")),
             ("whole continue_singular", cum("continue_singular", "singular.py"))]
     print("| part | profiled [s] | share of continue_singular |\n|---|---|---|")
