@@ -184,6 +184,15 @@ def _ids(bids) -> str:
     return ",".join(str(int(b)) for b in bids)
 
 
+def _near(diagram, U, Ks, tol):
+    """Whether ``U`` lies within ``tol`` (max-norm, modulo periods) of one of the points
+    ``Ks`` (one vectorised distance for all of them)."""
+    if not len(Ks):
+        return False
+    d = np.abs(diagram.wrap(np.asarray(U, float) - np.asarray(Ks, float)))
+    return bool(np.any(np.max(d, axis=1) <= tol))
+
+
 def _self_motions(diagram, names, tol=1e-6):
     """Branches on which some joints stay constant while lam moves: [(bid, joints, U)]."""
     out = []
@@ -514,7 +523,7 @@ def evaluate(diagram, mechanism, path, *, actuation="all", work=None, stroke=Non
     known = [q[1] for q in special]
     for p in sing:
         if p.kind == "serial singularity":
-            if any(np.max(np.abs(diagram.wrap(p.U - K))) <= 1e-6 for K in known):
+            if _near(diagram, p.U, known, 1e-6):
                 continue  # a fold or bifurcation point, already a row
             point_row("serial singularity", p.U, "", p.branches, corank=p.corank,
                       how=p.detected_by)
@@ -525,7 +534,7 @@ def evaluate(diagram, mechanism, path, *, actuation="all", work=None, stroke=Non
         expo = _point_exponent(diagram, p, joints_act, cache)
         point_row("parallel singularity", p.U, p.actuation, p.branches, corank=p.corank,
                   how=p.detected_by, exponent=expo)
-        if not any(np.max(np.abs(diagram.wrap(p.U - K))) <= 1e-6 for K in known + par_done):
+        if not _near(diagram, p.U, known + par_done, 1e-6):
             where = [(p.branches[0], p.s)] if p.detected_by == "sign change" else \
                 _ends_at(diagram, p.U)
             special.append(("parallel singularity", p.U, where))

@@ -58,9 +58,11 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 from scipy.optimize import brentq
 
 from ..continuation import Diagram, trace
+from ..continuation import _kernels as K
 from ..errors import InputError, InputTypeError, NumericalError
 from .actuation import Actuation, actuation_choices
 
@@ -182,10 +184,9 @@ class ConstraintJacobians:
         """``[R_u R_X]`` at many points: ``U`` (k, n+1) -> (k, n, n + m).
 
         The inputs are checked once for the whole array and the compiled tape
-        kernel is called directly with work arrays reused from row to row (the
-        same values as :meth:`jacobians`, without its per-call checks and
-        allocations)."""
-        from ..continuation import _kernels as K
+        kernel is called from one compiled loop over the rows, with work arrays
+        reused from row to row (the same values as :meth:`jacobians`, without
+        its per-call checks, allocations and dispatch)."""
 
         U = np.atleast_2d(np.asarray(U, dtype=float))
         k = U.shape[0]
@@ -201,16 +202,11 @@ class ConstraintJacobians:
         rc = np.empty(n)
         x = np.empty(n + m)
         lam = np.empty(1)
-        for i in range(k):
-            lam[0] = U[i, -1]
-            f = K.eval_jacobian(Tp, Gp, *pargs, 1, pt.out, lam, rp, Jp)
-            if f >= 0:
-                raise pt.domain_error(f)
-            x[:n] = U[i, :n]
-            x[n:] = rp
-            f = K.eval_jacobian(Tc, Gc, *cargs, n + m, ct.out, x, rc, out[i])
-            if f >= 0:
-                raise ct.domain_error(f)
+        # one compiled loop over the rows (the same kernel calls, in the same order)
+        _, which, f = _stacked_rows(U, n, m, Tp, Gp, *pargs, pt.out, rp, Jp,
+                                    Tc, Gc, *cargs, ct.out, rc, x, lam, out)
+        if f >= 0:
+            raise (pt if which == 0 else ct).domain_error(f)
         return out
 
     def columns(self, act: Actuation, kind: str) -> list:
@@ -235,6 +231,28 @@ class ConstraintJacobians:
         M = self.stacked(U)[0][:, self.columns(act, kind)]
         sv = np.linalg.svd(M, compute_uv=False)
         return int(np.sum(sv <= _RANK_RTOL * max(sv[0], 1e-300)))
+
+
+@njit(cache=True)
+def _stacked_rows(U, n, m, Tp, Gp, pops, pia, pib, pic, ppc, pout, rp, Jp,
+                  Tc, Gc, cops, cia, cib, cic, cpc, cout, rc, x, lam, out):
+    """Rows of :meth:`ConstraintJacobians.stacked` in one compiled loop: the path
+    Jacobian at ``lam``, then the constraints' at ``(u, X)``; returns ``(row,
+    tape (0 path, 1 constraints), node)`` of a kernel failure, ``node = -1`` if none."""
+    for i in range(U.shape[0]):
+        lam[0] = U[i, U.shape[1] - 1]
+        f = K.eval_jacobian(Tp, Gp, pops, pia, pib, pic, ppc, np.int64(1), pout, lam, rp, Jp)
+        if f >= 0:
+            return i, 0, f
+        for j in range(n):
+            x[j] = U[i, j]
+        for j in range(m):
+            x[n + j] = rp[j]
+        f = K.eval_jacobian(Tc, Gc, cops, cia, cib, cic, cpc, np.int64(n + m), cout, x, rc,
+                            out[i])
+        if f >= 0:
+            return i, 1, f
+    return -1, -1, np.int64(-1)
 
 
 def _det_ratio(M):
