@@ -58,7 +58,7 @@ from ..errors import InputError, InputTypeError, NumericalError
 from .actuation import actuation_choices, actuation_groups
 from .ranges import branch_ends, minmax
 from .singularities import (ConstraintJacobians, _connector_length, _derivative,
-                            actuated_turning_points, amplification_exponent,
+                            _amplification_exponents, actuated_turning_points,
                             find_singularities)
 
 __all__ = ["Metrics", "evaluate", "markdown_table"]
@@ -291,15 +291,18 @@ def _exponent(diagram, bid, s, joints, cache):
         end = 1
     else:
         return _interior_exponent(diagram, b, s, joints)
+    todo = [j for j in dict.fromkeys(joints) if (bid, end, j) not in cache]
+    if todo:
+        try:
+            res = _amplification_exponents(diagram, bid, end, todo)
+        except (NumericalError, InputError):
+            res = {}
+        for j in todo:
+            r = res.get(j)
+            cache[(bid, end, j)] = r["exponent"] if isinstance(r, dict) else None
     for j in joints:
-        key = (bid, end, j)
-        if key not in cache:
-            try:
-                cache[key] = amplification_exponent(diagram, bid, end, j)["exponent"]
-            except (NumericalError, InputError):
-                cache[key] = None
-        if cache[key] is not None:
-            best = min(best, cache[key])
+        if cache[(bid, end, j)] is not None:
+            best = min(best, cache[(bid, end, j)])
     return best if math.isfinite(best) else None
 
 

@@ -392,7 +392,15 @@ def _locate_sign_changes(b, problem, det_fn, s, U_s, g, ok):
         if problem is not None and b.kind == "regular":
             try:
                 cur = _Curve(problem, b, s_star)
-                fe = lambda x: float(det_fn(cur.point(x)[None])[0])  # noqa: E731
+                memo: dict = {}  # sigma -> (U, det): brentq re-evaluates its bracket ends
+
+                def at(x, cur=cur, memo=memo):
+                    if x not in memo:
+                        U_x = cur.point(x)
+                        memo[x] = (U_x, float(det_fn(U_x[None])[0]))
+                    return memo[x]
+
+                fe = lambda x, at=at: at(x)[1]  # noqa: E731
                 half = max(abs(cur.sigma(U_s[i])), abs(cur.sigma(U_s[i + 1])))
                 L = b.branch.length
                 artifact = True
@@ -407,7 +415,7 @@ def _locate_sign_changes(b, problem, det_fn, s, U_s, g, ok):
                         break      # checked on [-half, half] already: no zero there
                     if np.sign(flo) != np.sign(fhi):
                         sig = brentq(fe, lo, hi, xtol=1e-16, rtol=1e-15, maxiter=200)
-                        U = cur.point(sig)
+                        U = at(sig)[0].copy()
                         s_star = s_star + sig
                         refined = True
                         artifact = False
@@ -740,6 +748,16 @@ def amplification_exponent(diagram, branch: int, end: int, joint: str, *,
         deviation of the log fit), ``dlam`` and ``amplification`` (the fitted
         samples).
     """
+    return _amplification_exponents(diagram, branch, end, [joint], s_range=s_range, n=n)[joint]
+
+
+def _amplification_exponents(diagram, branch, end, joints, *, s_range=None, n=12):
+    """:func:`amplification_exponent` for several joints of one branch end: the fitted
+    arc-lengths, ``lam`` and the polynomial derivatives there are computed once.
+
+    Returns ``{joint: dict}``, or the exception (``NumericalError``) raised for
+    a joint whose amplification cannot be fitted, in place of its dict, when
+    there are several joints (with one joint it is raised)."""
     if end not in (0, 1):
         raise InputError(f"`end` must be 0 (start) or 1 (end), got {end!r}")
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 3:
@@ -756,13 +774,26 @@ def amplification_exponent(diagram, branch: int, end: int, joint: str, *,
     s = ds if end == 0 else L - ds
     lam_star = float(b.states(0.0 if end == 0 else L)[-1])
     dlam = np.abs(b.states(s)[:, -1] - lam_star)
-    A = amplification(diagram, branch, s, joint)
-    ok = np.isfinite(A) & (A > 0) & (dlam > 0)
-    if ok.sum() < 3:
-        raise NumericalError(f"the amplification of {joint} near the end of branch {branch} "
-                             f"cannot be fitted (stationary or constant lam)")
-    x, y = np.log(dlam[ok]), np.log(A[ok])
-    p, c = np.polyfit(x, y, 1)
-    res = float(np.max(np.abs(y - (p * x + c))))
-    return {"exponent": float(p), "coefficient": float(np.exp(c)), "residual": res,
-            "dlam": dlam, "amplification": A}
+    for joint in joints:
+        if joint not in diagram.names[:-1]:
+            raise InputError(f"unknown joint {joint!r}: the joints are "
+                             f"{', '.join(diagram.names[:-1])}")
+    d = _derivative(b, s)  # what :func:`amplification` reads, once for all the joints
+    out = {}
+    for joint in joints:
+        with np.errstate(divide="ignore"):
+            A = np.abs(d[:, -1]) / np.abs(d[:, diagram.names.index(joint)])
+        ok = np.isfinite(A) & (A > 0) & (dlam > 0)
+        if ok.sum() < 3:
+            err = NumericalError(f"the amplification of {joint} near the end of branch "
+                                 f"{branch} cannot be fitted (stationary or constant lam)")
+            if len(joints) == 1:
+                raise err
+            out[joint] = err
+            continue
+        x, y = np.log(dlam[ok]), np.log(A[ok])
+        p, c = np.polyfit(x, y, 1)
+        res = float(np.max(np.abs(y - (p * x + c))))
+        out[joint] = {"exponent": float(p), "coefficient": float(np.exp(c)), "residual": res,
+                      "dlam": dlam, "amplification": A}
+    return out
