@@ -389,12 +389,19 @@ def _crossings(b, lam):
     return sorted(out)
 
 
-def _range_over(b, s_lo, s_hi, cols, n=801):
+def _range_over(b, s_lo, s_hi, cols, cache=None, n=801):
+    """Largest range (max - min on ``n`` samples of ``[s_lo, s_hi]``) of the unknowns
+    ``cols`` of branch ``b``; ``cache`` keeps the ranges of all the unknowns per
+    ``(branch, s_lo, s_hi)`` (the actuation choices share strokes)."""
     if s_hi <= s_lo:
         return 0.0
-    s = np.linspace(s_lo, s_hi, n)
-    U = b.states(s)
-    return float(max(np.ptp(U[:, c]) for c in cols))
+    key = (b.id, s_lo, s_hi)
+    ptp = None if cache is None else cache.get(key)
+    if ptp is None:
+        ptp = np.ptp(b.states(np.linspace(s_lo, s_hi, n)), axis=0)
+        if cache is not None:
+            cache[key] = ptp
+    return float(max(ptp[c] for c in cols))
 
 
 # --- evaluate -----------------------------------------------------------------------------
@@ -580,6 +587,7 @@ def evaluate(diagram, mechanism, path, *, actuation="all", work=None, stroke=Non
 
     # --- actuation ------------------------------------------------------------------
     arows = []
+    rcache: dict = {}  # joint ranges per (branch, stroke), shared by the choices
     for b, s_w in crossings:
         d_w = _derivative(b, np.array([s_w]))[0]
         for act in acts:
@@ -605,7 +613,7 @@ def evaluate(diagram, mechanism, path, *, actuation="all", work=None, stroke=Non
                 s_lo, s_hi, flag = _stroke_on(b, s_w, f_lo, f_hi, stroke, diagram.names[-1])
                 ends = "given stroke"
             lam_lo, lam_hi = sorted((float(b.states(s_lo)[-1]), float(b.states(s_hi)[-1])))
-            rng = _range_over(b, s_lo, s_hi, cols)
+            rng = _range_over(b, s_lo, s_hi, cols, rcache)
             n_par = sum(1 for e in ev if "parallel singularity" in e[1] and s_lo + 1e-9 < e[0]
                         < s_hi - 1e-9)
             n_bif = sum(1 for e in ev if "bifurcation" in e[1] and s_lo + 1e-9 < e[0]

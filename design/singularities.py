@@ -228,9 +228,13 @@ class ConstraintJacobians:
     def corank(self, U, act: Actuation, kind: str) -> int:
         """Rank deficiency of ``[R_p R_X]`` / ``[R_p R_a]`` at ``U`` (relative
         singular values under 1e-7)."""
-        M = self.stacked(U)[0][:, self.columns(act, kind)]
-        sv = np.linalg.svd(M, compute_uv=False)
-        return int(np.sum(sv <= _RANK_RTOL * max(sv[0], 1e-300)))
+        return _corank(self.stacked(U)[0][:, self.columns(act, kind)])
+
+
+def _corank(M) -> int:
+    """Rank deficiency of a square matrix (relative singular values under 1e-7)."""
+    sv = np.linalg.svd(M, compute_uv=False)
+    return int(np.sum(sv <= _RANK_RTOL * max(sv[0], 1e-300)))
 
 
 @njit(cache=True)
@@ -498,8 +502,10 @@ def find_singularities(diagram, mechanism, path, actuation="all", *, serial=True
         def det_fn(U):
             return np.linalg.det(jac.stacked(np.atleast_2d(U))[:, :, cols])
 
-        def ratio_fn(U):
-            return _det_ratio(jac.stacked(np.atleast_2d(U))[:, :, cols])[1]
+        def corank_ratio(U):
+            # one [R_u R_X] at U for both (what jac.corank and the ratio read)
+            M = jac.stacked(np.atleast_2d(U))[:, :, cols]
+            return _corank(M[0]), float(_det_ratio(M)[1][0])
 
         label = act.label if which == "parallel" else ""
         ends = []
@@ -509,16 +515,15 @@ def find_singularities(diagram, mechanism, path, actuation="all", *, serial=True
                 # singular along the whole branch (architectural, e.g. a self-motion)
                 k = s_all.size // 2
                 out.append(SingularPoint(kind, label, (b.id,), float(s_all[k]), U_all[k],
-                                         jac.corank(U_all[k], act, which), "whole branch",
+                                         _corank(M_all[k][:, cols]), "whole branch",
                                          info={"ratio": float(np.max(ratio_all)),
                                                "refined": False}))
                 continue
             for s, U, refined in _locate_sign_changes(b, problem, det_fn, s_all, U_all,
                                                       det_all, ratio_all >= _NOISE):
-                out.append(SingularPoint(kind, label, (b.id,), s, U,
-                                         jac.corank(U, act, which), "sign change",
-                                         info={"ratio": float(ratio_fn(U)[0]),
-                                               "refined": refined}))
+                cor, rat = corank_ratio(U)
+                out.append(SingularPoint(kind, label, (b.id,), s, U, cor, "sign change",
+                                         info={"ratio": rat, "refined": refined}))
             ratio_end = _det_ratio(M_end[:, :, cols])[1]
             for e in (0, 1):
                 if ratio_end[e] <= _END_RATIO:
@@ -527,9 +532,9 @@ def find_singularities(diagram, mechanism, path, actuation="all", *, serial=True
             P = diagram.find_point(U, 1e-7)
             if P is not None:
                 U = P.U.copy()
-            out.append(SingularPoint(kind, label, tuple(bids), s, U, jac.corank(U, act, which),
-                                     "branch end",
-                                     info={"ratio": float(ratio_fn(U)[0]), "refined": P is not None,
+            cor, rat = corank_ratio(U)
+            out.append(SingularPoint(kind, label, tuple(bids), s, U, cor, "branch end",
+                                     info={"ratio": rat, "refined": P is not None,
                                            "point": None if P is None else P.id}))
     order = {"serial singularity": 0, "parallel singularity": 1}
     return sorted(out, key=lambda p: (order[p.kind], p.actuation, p.branches[0], p.s))
