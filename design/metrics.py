@@ -291,8 +291,10 @@ def _exponent(diagram, bid, s, joints, cache):
         end = 1
     else:
         return _interior_exponent(diagram, b, s, joints)
-    todo = [j for j in dict.fromkeys(joints) if (bid, end, j) not in cache]
-    if todo:
+    if any((bid, end, j) not in cache for j in joints):
+        # every joint of the mechanism at once: the samples are shared, and the other
+        # actuation choices ask for the other joints at the same branch end
+        todo = [j for j in diagram.names[:-1] if (bid, end, j) not in cache]
         try:
             res = _amplification_exponents(diagram, bid, end, todo)
         except (NumericalError, InputError):
