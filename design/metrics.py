@@ -58,7 +58,7 @@ from ..errors import InputError, InputTypeError, NumericalError
 from .actuation import actuation_choices, actuation_groups
 from .ranges import branch_ends, minmax
 from .singularities import (ConstraintJacobians, _connector_length, _derivative,
-                            actuated_turning_points, amplification_exponent,
+                            _amplification_exponents, actuated_turning_points,
                             find_singularities)
 
 __all__ = ["Metrics", "evaluate", "markdown_table"]
@@ -184,6 +184,15 @@ def _ids(bids) -> str:
     return ",".join(str(int(b)) for b in bids)
 
 
+def _near(diagram, U, Ks, tol):
+    """Whether ``U`` lies within ``tol`` (max-norm, modulo periods) of one of the points
+    ``Ks`` (one vectorised distance for all of them)."""
+    if not len(Ks):
+        return False
+    d = np.abs(diagram.wrap(np.asarray(U, float) - np.asarray(Ks, float)))
+    return bool(np.any(np.max(d, axis=1) <= tol))
+
+
 def _self_motions(diagram, names, tol=1e-6):
     """Branches on which some joints stay constant while lam moves: [(bid, joints, U)]."""
     out = []
@@ -282,15 +291,20 @@ def _exponent(diagram, bid, s, joints, cache):
         end = 1
     else:
         return _interior_exponent(diagram, b, s, joints)
+    if any((bid, end, j) not in cache for j in joints):
+        # every joint of the mechanism at once: the samples are shared, and the other
+        # actuation choices ask for the other joints at the same branch end
+        todo = [j for j in diagram.names[:-1] if (bid, end, j) not in cache]
+        try:
+            res = _amplification_exponents(diagram, bid, end, todo)
+        except (NumericalError, InputError):
+            res = {}
+        for j in todo:
+            r = res.get(j)
+            cache[(bid, end, j)] = r["exponent"] if isinstance(r, dict) else None
     for j in joints:
-        key = (bid, end, j)
-        if key not in cache:
-            try:
-                cache[key] = amplification_exponent(diagram, bid, end, j)["exponent"]
-            except (NumericalError, InputError):
-                cache[key] = None
-        if cache[key] is not None:
-            best = min(best, cache[key])
+        if cache[(bid, end, j)] is not None:
+            best = min(best, cache[(bid, end, j)])
     return best if math.isfinite(best) else None
 
 
@@ -377,12 +391,19 @@ def _crossings(b, lam):
     return sorted(out)
 
 
-def _range_over(b, s_lo, s_hi, cols, n=801):
+def _range_over(b, s_lo, s_hi, cols, cache=None, n=801):
+    """Largest range (max - min on ``n`` samples of ``[s_lo, s_hi]``) of the unknowns
+    ``cols`` of branch ``b``; ``cache`` keeps the ranges of all the unknowns per
+    ``(branch, s_lo, s_hi)`` (the actuation choices share strokes)."""
     if s_hi <= s_lo:
         return 0.0
-    s = np.linspace(s_lo, s_hi, n)
-    U = b.states(s)
-    return float(max(np.ptp(U[:, c]) for c in cols))
+    key = (b.id, s_lo, s_hi)
+    ptp = None if cache is None else cache.get(key)
+    if ptp is None:
+        ptp = np.ptp(b.states(np.linspace(s_lo, s_hi, n)), axis=0)
+        if cache is not None:
+            cache[key] = ptp
+    return float(max(ptp[c] for c in cols))
 
 
 # --- evaluate -----------------------------------------------------------------------------
@@ -514,7 +535,7 @@ def evaluate(diagram, mechanism, path, *, actuation="all", work=None, stroke=Non
     known = [q[1] for q in special]
     for p in sing:
         if p.kind == "serial singularity":
-            if any(np.max(np.abs(diagram.wrap(p.U - K))) <= 1e-6 for K in known):
+            if _near(diagram, p.U, known, 1e-6):
                 continue  # a fold or bifurcation point, already a row
             point_row("serial singularity", p.U, "", p.branches, corank=p.corank,
                       how=p.detected_by)
@@ -525,7 +546,7 @@ def evaluate(diagram, mechanism, path, *, actuation="all", work=None, stroke=Non
         expo = _point_exponent(diagram, p, joints_act, cache)
         point_row("parallel singularity", p.U, p.actuation, p.branches, corank=p.corank,
                   how=p.detected_by, exponent=expo)
-        if not any(np.max(np.abs(diagram.wrap(p.U - K))) <= 1e-6 for K in known + par_done):
+        if not _near(diagram, p.U, known + par_done, 1e-6):
             where = [(p.branches[0], p.s)] if p.detected_by == "sign change" else \
                 _ends_at(diagram, p.U)
             special.append(("parallel singularity", p.U, where))
@@ -568,6 +589,7 @@ def evaluate(diagram, mechanism, path, *, actuation="all", work=None, stroke=Non
 
     # --- actuation ------------------------------------------------------------------
     arows = []
+    rcache: dict = {}  # joint ranges per (branch, stroke), shared by the choices
     for b, s_w in crossings:
         d_w = _derivative(b, np.array([s_w]))[0]
         for act in acts:
@@ -593,7 +615,7 @@ def evaluate(diagram, mechanism, path, *, actuation="all", work=None, stroke=Non
                 s_lo, s_hi, flag = _stroke_on(b, s_w, f_lo, f_hi, stroke, diagram.names[-1])
                 ends = "given stroke"
             lam_lo, lam_hi = sorted((float(b.states(s_lo)[-1]), float(b.states(s_hi)[-1])))
-            rng = _range_over(b, s_lo, s_hi, cols)
+            rng = _range_over(b, s_lo, s_hi, cols, rcache)
             n_par = sum(1 for e in ev if "parallel singularity" in e[1] and s_lo + 1e-9 < e[0]
                         < s_hi - 1e-9)
             n_bif = sum(1 for e in ev if "bifurcation" in e[1] and s_lo + 1e-9 < e[0]

@@ -58,9 +58,11 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 from scipy.optimize import brentq
 
 from ..continuation import Diagram, trace
+from ..continuation import _kernels as K
 from ..errors import InputError, InputTypeError, NumericalError
 from .actuation import Actuation, actuation_choices
 
@@ -182,10 +184,9 @@ class ConstraintJacobians:
         """``[R_u R_X]`` at many points: ``U`` (k, n+1) -> (k, n, n + m).
 
         The inputs are checked once for the whole array and the compiled tape
-        kernel is called directly with work arrays reused from row to row (the
-        same values as :meth:`jacobians`, without its per-call checks and
-        allocations)."""
-        from ..continuation import _kernels as K
+        kernel is called from one compiled loop over the rows, with work arrays
+        reused from row to row (the same values as :meth:`jacobians`, without
+        its per-call checks, allocations and dispatch)."""
 
         U = np.atleast_2d(np.asarray(U, dtype=float))
         k = U.shape[0]
@@ -201,16 +202,11 @@ class ConstraintJacobians:
         rc = np.empty(n)
         x = np.empty(n + m)
         lam = np.empty(1)
-        for i in range(k):
-            lam[0] = U[i, -1]
-            f = K.eval_jacobian(Tp, Gp, *pargs, 1, pt.out, lam, rp, Jp)
-            if f >= 0:
-                raise pt.domain_error(f)
-            x[:n] = U[i, :n]
-            x[n:] = rp
-            f = K.eval_jacobian(Tc, Gc, *cargs, n + m, ct.out, x, rc, out[i])
-            if f >= 0:
-                raise ct.domain_error(f)
+        # one compiled loop over the rows (the same kernel calls, in the same order)
+        _, which, f = _stacked_rows(U, n, m, Tp, Gp, *pargs, pt.out, rp, Jp,
+                                    Tc, Gc, *cargs, ct.out, rc, x, lam, out)
+        if f >= 0:
+            raise (pt if which == 0 else ct).domain_error(f)
         return out
 
     def columns(self, act: Actuation, kind: str) -> list:
@@ -232,9 +228,35 @@ class ConstraintJacobians:
     def corank(self, U, act: Actuation, kind: str) -> int:
         """Rank deficiency of ``[R_p R_X]`` / ``[R_p R_a]`` at ``U`` (relative
         singular values under 1e-7)."""
-        M = self.stacked(U)[0][:, self.columns(act, kind)]
-        sv = np.linalg.svd(M, compute_uv=False)
-        return int(np.sum(sv <= _RANK_RTOL * max(sv[0], 1e-300)))
+        return _corank(self.stacked(U)[0][:, self.columns(act, kind)])
+
+
+def _corank(M) -> int:
+    """Rank deficiency of a square matrix (relative singular values under 1e-7)."""
+    sv = np.linalg.svd(M, compute_uv=False)
+    return int(np.sum(sv <= _RANK_RTOL * max(sv[0], 1e-300)))
+
+
+@njit(cache=True)
+def _stacked_rows(U, n, m, Tp, Gp, pops, pia, pib, pic, ppc, pout, rp, Jp,
+                  Tc, Gc, cops, cia, cib, cic, cpc, cout, rc, x, lam, out):
+    """Rows of :meth:`ConstraintJacobians.stacked` in one compiled loop: the path
+    Jacobian at ``lam``, then the constraints' at ``(u, X)``; returns ``(row,
+    tape (0 path, 1 constraints), node)`` of a kernel failure, ``node = -1`` if none."""
+    for i in range(U.shape[0]):
+        lam[0] = U[i, U.shape[1] - 1]
+        f = K.eval_jacobian(Tp, Gp, pops, pia, pib, pic, ppc, np.int64(1), pout, lam, rp, Jp)
+        if f >= 0:
+            return i, 0, f
+        for j in range(n):
+            x[j] = U[i, j]
+        for j in range(m):
+            x[n + j] = rp[j]
+        f = K.eval_jacobian(Tc, Gc, cops, cia, cib, cic, cpc, np.int64(n + m), cout, x, rc,
+                            out[i])
+        if f >= 0:
+            return i, 1, f
+    return -1, -1, np.int64(-1)
 
 
 def _det_ratio(M):
@@ -374,7 +396,15 @@ def _locate_sign_changes(b, problem, det_fn, s, U_s, g, ok):
         if problem is not None and b.kind == "regular":
             try:
                 cur = _Curve(problem, b, s_star)
-                fe = lambda x: float(det_fn(cur.point(x)[None])[0])  # noqa: E731
+                memo: dict = {}  # sigma -> (U, det): brentq re-evaluates its bracket ends
+
+                def at(x, cur=cur, memo=memo):
+                    if x not in memo:
+                        U_x = cur.point(x)
+                        memo[x] = (U_x, float(det_fn(U_x[None])[0]))
+                    return memo[x]
+
+                fe = lambda x, at=at: at(x)[1]  # noqa: E731
                 half = max(abs(cur.sigma(U_s[i])), abs(cur.sigma(U_s[i + 1])))
                 L = b.branch.length
                 artifact = True
@@ -389,7 +419,7 @@ def _locate_sign_changes(b, problem, det_fn, s, U_s, g, ok):
                         break      # checked on [-half, half] already: no zero there
                     if np.sign(flo) != np.sign(fhi):
                         sig = brentq(fe, lo, hi, xtol=1e-16, rtol=1e-15, maxiter=200)
-                        U = cur.point(sig)
+                        U = at(sig)[0].copy()
                         s_star = s_star + sig
                         refined = True
                         artifact = False
@@ -472,8 +502,10 @@ def find_singularities(diagram, mechanism, path, actuation="all", *, serial=True
         def det_fn(U):
             return np.linalg.det(jac.stacked(np.atleast_2d(U))[:, :, cols])
 
-        def ratio_fn(U):
-            return _det_ratio(jac.stacked(np.atleast_2d(U))[:, :, cols])[1]
+        def corank_ratio(U):
+            # one [R_u R_X] at U for both (what jac.corank and the ratio read)
+            M = jac.stacked(np.atleast_2d(U))[:, :, cols]
+            return _corank(M[0]), float(_det_ratio(M)[1][0])
 
         label = act.label if which == "parallel" else ""
         ends = []
@@ -483,16 +515,15 @@ def find_singularities(diagram, mechanism, path, actuation="all", *, serial=True
                 # singular along the whole branch (architectural, e.g. a self-motion)
                 k = s_all.size // 2
                 out.append(SingularPoint(kind, label, (b.id,), float(s_all[k]), U_all[k],
-                                         jac.corank(U_all[k], act, which), "whole branch",
+                                         _corank(M_all[k][:, cols]), "whole branch",
                                          info={"ratio": float(np.max(ratio_all)),
                                                "refined": False}))
                 continue
             for s, U, refined in _locate_sign_changes(b, problem, det_fn, s_all, U_all,
                                                       det_all, ratio_all >= _NOISE):
-                out.append(SingularPoint(kind, label, (b.id,), s, U,
-                                         jac.corank(U, act, which), "sign change",
-                                         info={"ratio": float(ratio_fn(U)[0]),
-                                               "refined": refined}))
+                cor, rat = corank_ratio(U)
+                out.append(SingularPoint(kind, label, (b.id,), s, U, cor, "sign change",
+                                         info={"ratio": rat, "refined": refined}))
             ratio_end = _det_ratio(M_end[:, :, cols])[1]
             for e in (0, 1):
                 if ratio_end[e] <= _END_RATIO:
@@ -501,9 +532,9 @@ def find_singularities(diagram, mechanism, path, actuation="all", *, serial=True
             P = diagram.find_point(U, 1e-7)
             if P is not None:
                 U = P.U.copy()
-            out.append(SingularPoint(kind, label, tuple(bids), s, U, jac.corank(U, act, which),
-                                     "branch end",
-                                     info={"ratio": float(ratio_fn(U)[0]), "refined": P is not None,
+            cor, rat = corank_ratio(U)
+            out.append(SingularPoint(kind, label, tuple(bids), s, U, cor, "branch end",
+                                     info={"ratio": rat, "refined": P is not None,
                                            "point": None if P is None else P.id}))
     order = {"serial singularity": 0, "parallel singularity": 1}
     return sorted(out, key=lambda p: (order[p.kind], p.actuation, p.branches[0], p.s))
@@ -722,6 +753,16 @@ def amplification_exponent(diagram, branch: int, end: int, joint: str, *,
         deviation of the log fit), ``dlam`` and ``amplification`` (the fitted
         samples).
     """
+    return _amplification_exponents(diagram, branch, end, [joint], s_range=s_range, n=n)[joint]
+
+
+def _amplification_exponents(diagram, branch, end, joints, *, s_range=None, n=12):
+    """:func:`amplification_exponent` for several joints of one branch end: the fitted
+    arc-lengths, ``lam`` and the polynomial derivatives there are computed once.
+
+    Returns ``{joint: dict}``, or the exception (``NumericalError``) raised for
+    a joint whose amplification cannot be fitted, in place of its dict, when
+    there are several joints (with one joint it is raised)."""
     if end not in (0, 1):
         raise InputError(f"`end` must be 0 (start) or 1 (end), got {end!r}")
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 3:
@@ -738,13 +779,26 @@ def amplification_exponent(diagram, branch: int, end: int, joint: str, *,
     s = ds if end == 0 else L - ds
     lam_star = float(b.states(0.0 if end == 0 else L)[-1])
     dlam = np.abs(b.states(s)[:, -1] - lam_star)
-    A = amplification(diagram, branch, s, joint)
-    ok = np.isfinite(A) & (A > 0) & (dlam > 0)
-    if ok.sum() < 3:
-        raise NumericalError(f"the amplification of {joint} near the end of branch {branch} "
-                             f"cannot be fitted (stationary or constant lam)")
-    x, y = np.log(dlam[ok]), np.log(A[ok])
-    p, c = np.polyfit(x, y, 1)
-    res = float(np.max(np.abs(y - (p * x + c))))
-    return {"exponent": float(p), "coefficient": float(np.exp(c)), "residual": res,
-            "dlam": dlam, "amplification": A}
+    for joint in joints:
+        if joint not in diagram.names[:-1]:
+            raise InputError(f"unknown joint {joint!r}: the joints are "
+                             f"{', '.join(diagram.names[:-1])}")
+    d = _derivative(b, s)  # what :func:`amplification` reads, once for all the joints
+    out = {}
+    for joint in joints:
+        with np.errstate(divide="ignore"):
+            A = np.abs(d[:, -1]) / np.abs(d[:, diagram.names.index(joint)])
+        ok = np.isfinite(A) & (A > 0) & (dlam > 0)
+        if ok.sum() < 3:
+            err = NumericalError(f"the amplification of {joint} near the end of branch "
+                                 f"{branch} cannot be fitted (stationary or constant lam)")
+            if len(joints) == 1:
+                raise err
+            out[joint] = err
+            continue
+        x, y = np.log(dlam[ok]), np.log(A[ok])
+        p, c = np.polyfit(x, y, 1)
+        res = float(np.max(np.abs(y - (p * x + c))))
+        out[joint] = {"exponent": float(p), "coefficient": float(np.exp(c)), "residual": res,
+                      "dlam": dlam, "amplification": A}
+    return out
