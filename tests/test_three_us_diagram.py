@@ -7,11 +7,9 @@ from flexkin.continuation import continue_branch
 from flexkin.continuation import explore
 from flexkin.models import ThreeUS, screw_motion_branches, screw_motion_state, vertical
 
+from _appendix_b import same_z_error, wrapped  # noqa: E402  (tests/ is on sys.path)
+
 R, ALPHA = 10.0, np.pi / 2
-
-
-def wrapped(x):
-    return (x + np.pi) % (2 * np.pi) - np.pi
 
 
 @pytest.fixture(scope="module")
@@ -24,21 +22,6 @@ def diagram(mech):
     p = mech.problem(vertical(0.0, 0.0))
     u0 = screw_motion_state(*screw_motion_branches(5.0, R, ALPHA)["plus_zero"])
     return explore(p, u0, 5.0, lam_range=(-20.0, 20.0), eps=1e-10)
-
-
-def closed_form_error(U, mech):
-    """Per sample, the largest over legs of the distance of (t1i, t2i) to the
-    nearest Appendix B family at that height (z < 0 by the mirror z -> -z)."""
-    z = U[:, -1]
-    fam = screw_motion_branches(np.clip(np.abs(z), 0.0, mech.L), R, ALPHA)
-    sign = np.where(z < 0, -1.0, 1.0)
-    worst = np.zeros(len(z))
-    for leg in range(3):
-        t1, t2 = U[:, 2 * leg], U[:, 2 * leg + 1]
-        d = np.min([np.maximum(np.abs(wrapped(t1 - sign * f1)), np.abs(wrapped(t2 - sign * f2)))
-                    for f1, f2 in fam.values()], axis=0)
-        worst = np.maximum(worst, d)
-    return worst
 
 
 def test_multiple_bifurcations_in_the_planar_configurations(diagram):
@@ -69,7 +52,7 @@ def test_every_branch_matches_appendix_b(diagram, mech):
     assert len(diagram.branches) == 17
     for b in diagram.branches:
         s, U = b.sample(200)
-        assert np.max(closed_form_error(U, mech)) <= 1e-8, b.id
+        assert np.max(same_z_error(U, mech)) <= 1e-8, b.id
 
 
 def test_mixed_leg_configurations_exist(diagram):
