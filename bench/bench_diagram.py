@@ -17,6 +17,13 @@ side the best wall time and the best CPU time (``time.process_time``) over the
 rounds are kept; the table gives baseline / current ratios and the counts of
 both sides (the results must agree).
 
+``--multistart-baseline`` (on by default when the working tree has the adaptive
+multistart) adds a third side in the current tree's worker process: the same
+diagrams with the multistart of the bifurcation equations run on all its starts
+(``adaptive=False``, the fixed-start rule before it stopped when it stops finding
+rays), alternating with the adaptive run, with its own ratio table (fixed /
+adaptive) and profile split. ``--no-multistart-baseline`` leaves it out.
+
 ``--cold`` adds the first run in a fresh process with an empty numba cache
 (compilation included). ``--profile`` adds, per side, the split of one run of each diagram into its
 parts (cProfile cumulative times, so the Python-heavy parts are inflated by the
@@ -25,6 +32,7 @@ profiler's overhead; the compiled kernels are not).
 Run from the repository root::
 
     python bench/bench_diagram.py [--rounds N] [--baseline REV] [--profile] [--cold] [--no-write]
+                                  [--no-multistart-baseline]
 
 Nothing here asserts on time.
 """
@@ -170,7 +178,7 @@ def _probes() -> list:
         ("one determinant probe on a segment", lambda: bif._det_sign_on(p, seg, 0.3), 500),
         ("bisection on a segment to 1e-14 (47 probes)", lambda: bif._bisect_sign(p, seg, 0.0, 1.0, s0, 1e-14), 40),
         ("locate_dip (golden section on a segment)", lambda: bif.locate_dip(p, seg), 40),
-        ("bifurcation_tangents at a kernel-6 point (1920 starts)", lambda: bif.bifurcation_tangents(p, an), 5),
+        ("bifurcation_tangents at a kernel-6 point (adaptive when the tree has it)", lambda: bif.bifurcation_tangents(p, an), 5),
     ]
     out = []
     if hasattr(bif, "_abe_multistart"):  # (the compiled multistart reports its work)
@@ -179,6 +187,23 @@ def _probes() -> list:
         lines, (conv, stalled, steps) = bif._abe_multistart(B, X)
         out.append([f"ABE multistart at the kernel-6 point: {X.shape[0]} starts, {conv} converged, "
                     f"{stalled} stalled, {steps} Newton steps (60 per start before), {len(lines)} lines",
+                    None])
+    if hasattr(bif, "_abe_search"):  # adaptive against fixed starts, same B, same starts
+        B = bif._abe_matrices(p, an.U, an.kernel, an.left_kernel)
+        X = np.random.default_rng(0).standard_normal((60 * 2 ** (B.shape[1] - 1), B.shape[1]))
+        cost = {}
+        for adaptive in (False, True):
+            best = float("inf")
+            for _ in range(3):
+                c0 = time.process_time()
+                for _ in range(5):
+                    _, _, search = bif._abe_search(B, X, adaptive=adaptive)
+                best = min(best, (time.process_time() - c0) / 5)
+            cost[adaptive] = (best, search)
+        (tf, sf), (ta, sa) = cost[False], cost[True]
+        out.append([f"ABE multistart at the kernel-6 point, CPU per call: fixed {sf.starts} starts "
+                    f"{1e6 * tf:.0f} us, adaptive {sa.starts} starts ({sa.stopped}, {sa.lines} lines "
+                    f"against {sf.lines}) {1e6 * ta:.0f} us, ratio fixed / adaptive {tf / ta:.2f}",
                     None])
     for label, f, n in calls:
         f()
@@ -192,6 +217,32 @@ def _probes() -> list:
     return out
 
 
+class _FixedMultistart:
+    """Within the block, the multistart of the bifurcation equations runs all its starts
+    (the fixed-start rule): ``_solve_abe_search`` called with ``adaptive=False``."""
+
+    def __enter__(self):
+        from flexkin.continuation import bifurcation as bif
+        self.bif = bif
+        self.orig = orig = bif._solve_abe_search
+        bif._solve_abe_search = lambda B, rng, n_starts, adaptive=True: orig(B, rng, n_starts, False)
+        return self
+
+    def __exit__(self, *exc):
+        self.bif._solve_abe_search = self.orig
+        return False
+
+
+def _has_adaptive_multistart() -> bool:
+    from flexkin.continuation import bifurcation as bif
+    return hasattr(bif, "_solve_abe_search")
+
+
+def _fixed_or_not(req):
+    import contextlib
+    return _FixedMultistart() if req.get("abe_fixed") else contextlib.nullcontext()
+
+
 def worker(profile: bool) -> None:
     """Serve requests from stdin: ``case eps`` -> one JSON line (time, cpu, counts)."""
     t0, c0 = time.perf_counter(), time.process_time()
@@ -199,7 +250,8 @@ def worker(profile: bool) -> None:
     for name in cases:  # warm-up: numba cache (or compilation), tape templates
         cases[name](1e-6)
     print(json.dumps({"ready": True, "warmup_wall": time.perf_counter() - t0,
-                      "warmup_cpu": time.process_time() - c0}), flush=True)
+                      "warmup_cpu": time.process_time() - c0,
+                      "adaptive_multistart": _has_adaptive_multistart()}), flush=True)
     for line in sys.stdin:
         req = json.loads(line)
         if req.get("probes"):
@@ -208,11 +260,14 @@ def worker(profile: bool) -> None:
         fn = cases[req["case"]]
         if req.get("profile"):
             parts = _PARTS_SINGULAR if req["case"].startswith("circle") else _PARTS_REGULAR
-            print(json.dumps({"profile": _profile(fn, req["eps"], parts)}), flush=True)
+            with _fixed_or_not(req):
+                prof = _profile(fn, req["eps"], parts)
+            print(json.dumps({"profile": prof}), flush=True)
             continue
-        t0, c0 = time.perf_counter(), time.process_time()
-        dg = fn(req["eps"])
-        t1, c1 = time.perf_counter(), time.process_time()
+        with _fixed_or_not(req):
+            t0, c0 = time.perf_counter(), time.process_time()
+            dg = fn(req["eps"])
+            t1, c1 = time.perf_counter(), time.process_time()
         print(json.dumps({"time": t1 - t0, "cpu": c1 - c0, **_summary(dg)}), flush=True)
 
 
@@ -296,15 +351,22 @@ def cold_starts(baseline: str | None) -> dict:
     return out
 
 
-def run(rounds: int, baseline: str | None, profile: bool):
-    sides = {"current": Worker("current", current_tree(), profile)}
+#: The side of the fixed-start multistart (run by the current tree's worker).
+FIXED = "current, fixed starts"
+
+
+def run(rounds: int, baseline: str | None, profile: bool, multistart_baseline: bool = True):
+    current = Worker("current", current_tree(), profile)
+    sides = {"current": (current, {})}
+    if multistart_baseline and current.warmup.get("adaptive_multistart"):
+        sides[FIXED] = (current, {"abe_fixed": True})
     if baseline:
-        sides = {"baseline": Worker("baseline", baseline_tree(baseline), profile), **sides}
+        sides = {"baseline": (Worker("baseline", baseline_tree(baseline), profile), {}), **sides}
     best: dict = {}
     for _ in range(rounds):
         for case, eps in CASES:
-            for side, w in sides.items():
-                r = w.ask(case=case, eps=eps)
+            for side, (w, extra) in sides.items():
+                r = w.ask(case=case, eps=eps, **extra)
                 key = (case, eps, side)
                 if key not in best:
                     best[key] = r
@@ -314,10 +376,10 @@ def run(rounds: int, baseline: str | None, profile: bool):
     profiles = {}
     if profile:
         for case in dict.fromkeys(c for c, _ in CASES):
-            for side, w in sides.items():
-                profiles[(case, side)] = w.ask(case=case, eps=1e-6, profile=True)["profile"]
-    probes = {side: w.ask(probes=True)["probes"] for side, w in sides.items()}
-    for w in sides.values():
+            for side, (w, extra) in sides.items():
+                profiles[(case, side)] = w.ask(case=case, eps=1e-6, profile=True, **extra)["profile"]
+    probes = {side: w.ask(probes=True)["probes"] for side, (w, extra) in sides.items() if not extra}
+    for w in dict.fromkeys(w for w, _ in sides.values()):
         w.close()
     return best, profiles, probes, list(sides)
 
@@ -357,6 +419,22 @@ def comparison(best) -> str:
         body.append(f"| {case} | {eps:.0e} | {b['time']:.3f} | {c['time']:.3f} | {b['time'] / c['time']:.2f} | "
                     f"{b['cpu']:.3f} | {c['cpu']:.3f} | {b['cpu'] / c['cpu']:.2f} | "
                     f"{b['steps']} / {c['steps']} | {'yes' if same else 'no'}{diff} |")
+    return "\n".join([head, *body])
+
+
+def multistart_comparison(best) -> str:
+    """Fixed-start against adaptive multistart, same worker process, same rounds."""
+    head = ("| diagram | eps | fixed wall [s] | adaptive wall [s] | wall ratio | fixed CPU [s] "
+            "| adaptive CPU [s] | CPU ratio | same results |\n|---|---|---|---|---|---|---|---|---|")
+    body = []
+    for case, eps in CASES:
+        b, c = best[(case, eps, FIXED)], best[(case, eps, "current")]
+        keys = _result_keys(case)
+        same = all(b[k] == c[k] for k in keys)
+        diff = "" if same else " (" + ", ".join(f"{k} {b[k]} -> {c[k]}" for k in keys if b[k] != c[k]) + ")"
+        body.append(f"| {case} | {eps:.0e} | {b['time']:.3f} | {c['time']:.3f} | {b['time'] / c['time']:.2f} | "
+                    f"{b['cpu']:.3f} | {c['cpu']:.3f} | {b['cpu'] / c['cpu']:.2f} | "
+                    f"{'yes' if same else 'no'}{diff} |")
     return "\n".join([head, *body])
 
 
@@ -403,6 +481,9 @@ def main(argv=None):
     ap.add_argument("--cold", action="store_true",
                     help="also time a first run with an empty numba cache on each side")
     ap.add_argument("--no-write", action="store_true", help="print only, do not update docs/benchmarks.md")
+    ap.add_argument("--multistart-baseline", action=argparse.BooleanOptionalAction, default=True,
+                    help="also run the current tree with the fixed-start multistart of the "
+                         "bifurcation equations, in the same process (default on)")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
@@ -411,14 +492,20 @@ def main(argv=None):
     load0 = os.getloadavg()
     t_start = time.time()
     cold = cold_starts(args.baseline or None) if args.cold else {}
-    best, profiles, probes, sides = run(args.rounds, args.baseline or None, args.profile)
+    best, profiles, probes, sides = run(args.rounds, args.baseline or None, args.profile,
+                                        args.multistart_baseline)
     load1 = os.getloadavg()
     parts = [table(best, sides)]
     if "baseline" in sides:
         parts.append(f"Baseline commit {args.baseline} against the working tree, same session, "
                      f"workers alternating; best of {args.rounds} rounds; ratio = baseline / current.\n\n"
                      + comparison(best))
-    parts.append(probe_table(probes, sides))
+    if FIXED in sides:
+        parts.append(f"Multistart of the bifurcation equations: the fixed-start rule (all "
+                     f"starts) against the adaptive one (stops when the batches stop finding "
+                     f"lines), same worker process, alternating; best of {args.rounds} rounds; "
+                     f"ratio = fixed / adaptive.\n\n" + multistart_comparison(best))
+    parts.append(probe_table(probes, [s for s in sides if s in probes]))
     if cold:
         parts.append("**First run with an empty numba cache** (imports, compilation, one run of each "
                      "diagram at eps = 1e-6; one process per side)\n\n| side | wall [s] | CPU [s] |\n|---|---|---|\n"

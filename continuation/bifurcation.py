@@ -550,20 +550,51 @@ _ABE_MAXIT = 60
 _ABE_TOL = 1e-10       # residual max-norm, relative to max |B|, of a solution
 _ABE_SAME_LINE = 1e-7  # |<x, y>| >= 1 - this: the same line
 
+# --- when the multistart stops (d >= 3) ----------------------------------------------
+#
+# The starts run in batches, in order; the search stops after a batch when
+#   (a) 2^(d-1) lines are found: the most d - 1 quadrics in d unknowns can have (Bezout;
+#       a generic system has exactly 2^(d-1) complex lines), so none is left; or
+#   (b) (1) the last ABE_QUIET_BATCHES batches found no new line, and
+#       (2) every line found was reached by at least ABE_MIN_HITS converged starts (a line
+#           whose basin is as large as the smallest one found would have been missed with
+#           probability about exp(-ABE_MIN_HITS)), and
+#       (3) the number of lines found is even: complex lines come in conjugate pairs and
+#           2^(d-1) is even, so an odd count of simple lines means one is still missing
+#           (a double line breaks this parity: the search then runs to the cap);
+# or when the cap of starts is spent. Without any line found it runs to the cap.
+# Measured on the two kernel-6 points of the 3-US vertical diagram over 2000 seeds: no
+# line missed (nor by the fixed 1920 starts), 1118 starts on average.
+
+#: Starts per batch: ``ABE_BATCH_FACTOR * 2^(d-1)`` (the number of real lines of ``d - 1``
+#: generic quadrics in ``d`` unknowns is at most ``2^(d-1)``), at least :data:`ABE_MIN_BATCH`.
+ABE_BATCH_FACTOR = 4
+ABE_MIN_BATCH = 16
+#: Consecutive batches without a new line before the search may stop.
+ABE_QUIET_BATCHES = 2
+#: Converged starts every line found must have before the search may stop.
+ABE_MIN_HITS = 8
+#: Default cap of the starts: ``ABE_STARTS_FACTOR * 2^(d-1)``, at most ``ABE_MAX_STARTS``.
+ABE_STARTS_FACTOR = 60
+ABE_MAX_STARTS = 4000
+
 
 @njit(cache=True)
-def _abe_multistart_kernel(B, X, scale, maxit, patience, polish, lines, stats):
-    """Newton on ``[x^T B_j x = 0 (j < m), |x|^2 = 1]`` from every row of ``X``.
+def _abe_multistart_kernel(B, X, first, last, scale, maxit, patience, polish, lines, count,
+                           hits, stats):
+    """Newton on ``[x^T B_j x = 0 (j < m), |x|^2 = 1]`` from the rows ``first .. last - 1``
+    of ``X``.
 
     Each start runs until it converges (residual ``<= 1e-10 scale``, then at
     least ``polish`` more steps and on while the steps shrink and the residual
     does not grow; the iterate of least residual is kept), stalls (its best
     residual not halved over ``patience`` iterations), hits a singular Newton
     matrix, or ``maxit`` iterations. The steps are damped to length 0.5 and followed by a projection
-    onto the sphere (as before compilation). A converged start that is not on a
-    line already found (``|<x, y>| < 1 - 1e-7``) adds its unit vector to
-    ``lines`` (in start order). ``stats`` receives (converged, stalled,
-    Newton steps taken). Returns the number of lines.
+    onto the sphere (as before compilation). A converged start that is not on one
+    of the ``count`` lines already in ``lines`` (``|<x, y>| < 1 - 1e-7``) adds its
+    unit vector to ``lines`` (in start order); ``hits[q]`` counts the converged
+    starts on line ``q``. ``stats`` accumulates (converged, stalled, Newton steps
+    taken). Returns the number of lines.
     """
     m = B.shape[0]
     d = B.shape[1]
@@ -576,15 +607,14 @@ def _abe_multistart_kernel(B, X, scale, maxit, patience, polish, lines, stats):
     xb = np.empty(d)
     best = np.empty(maxit + 1)
     tol = _ABE_TOL * scale
-    count = 0
     n_conv = 0
     n_stall = 0
     n_steps = 0
-    for s in range(X.shape[0]):
+    for s in range(first, last):
         for k in range(d):
             x[k] = X[s, k]
         extra = -1      # >= 0: converged, polishing
-        last = math.inf  # norms of the last two Newton steps
+        last_step = math.inf  # norms of the last two Newton steps
         prev = math.inf
         rbest = math.inf
         for it in range(maxit + 1):
@@ -621,7 +651,7 @@ def _abe_multistart_kernel(B, X, scale, maxit, patience, polish, lines, stats):
                         xb[k] = x[k]
                 elif res > rbest:
                     break
-                if last < 1e-15 or (extra >= polish and last >= prev):
+                if last_step < 1e-15 or (extra >= polish and last_step >= prev):
                     break
                 extra += 1
             else:
@@ -655,8 +685,8 @@ def _abe_multistart_kernel(B, X, scale, maxit, patience, polish, lines, stats):
             nx = math.sqrt(nx)
             for k in range(d):
                 x[k] /= nx
-            prev = last
-            last = nrm
+            prev = last_step
+            last_step = nrm
             n_steps += 1
         if extra < 0:
             n_stall += 1
@@ -671,6 +701,7 @@ def _abe_multistart_kernel(B, X, scale, maxit, patience, polish, lines, stats):
                 c += x[k] * lines[q, k]
             if abs(c) >= 1.0 - _ABE_SAME_LINE:
                 new = False
+                hits[q] += 1
                 break
         if new:
             nx = 0.0
@@ -679,29 +710,134 @@ def _abe_multistart_kernel(B, X, scale, maxit, patience, polish, lines, stats):
             nx = math.sqrt(nx)
             for k in range(d):
                 lines[count, k] = x[k] / nx
+            hits[count] = 1
             count += 1
-    stats[0] = n_conv
-    stats[1] = n_stall
-    stats[2] = n_steps
+    stats[0] += n_conv
+    stats[1] += n_stall
+    stats[2] += n_steps
     return count
+
+
+@dataclass(frozen=True)
+class ABESearch:
+    """What the multistart search of the tangent lines did.
+
+    Attributes
+    ----------
+    starts : int
+        Starts run.
+    cap : int
+        Starts allowed.
+    converged, stalled, steps : int
+        Starts that converged, that stalled; Newton steps taken by all.
+    lines : int
+        Distinct lines found.
+    batches : int
+        Batches run (1 for a search that is not adaptive).
+    stopped : str
+        Why it stopped: ``"all lines"`` (``2^(d-1)`` found), ``"no new line"`` (the
+        batches stopped finding lines; the rule of :func:`_abe_search`) or ``"cap"``
+        (every start allowed was run).
+    last_new : int
+        Starts run by the end of the batch in which the last new line turned up (0
+        when none did).
+    history : tuple of int
+        Lines found after each batch.
+    """
+
+    starts: int
+    cap: int
+    converged: int
+    stalled: int
+    steps: int
+    lines: int
+    batches: int
+    stopped: str
+    last_new: int = 0
+    history: tuple = ()
+
+
+def abe_batch_size(d: int) -> int:
+    """Starts per batch of the adaptive multistart at kernel dimension ``d``."""
+    return max(ABE_MIN_BATCH, ABE_BATCH_FACTOR * 2 ** (d - 1))
 
 
 def _abe_multistart(B, X):
     """Real unit solutions of ``xi^T B_j xi = 0`` by compiled multistart Newton from
-    the rows of ``X`` (any ``d >= 2``), one vector per line, in the order of the
+    every row of ``X`` (any ``d >= 2``), one vector per line, in the order of the
     first start reaching each line; and the counters ``(converged, stalled, steps)``."""
+    lines, stats, _ = _abe_search(B, X)
+    return lines, stats
+
+
+def _abe_search(B, X, adaptive: bool = False, batch: int | None = None):
+    """The multistart of :func:`_abe_multistart` from the rows of ``X``, in order.
+
+    With ``adaptive`` the rows are run in batches of ``batch`` (default
+    :func:`abe_batch_size`) and the search stops after a batch when ``2^(d-1)``
+    lines are found (the most there can be), or when the last
+    :data:`ABE_QUIET_BATCHES` batches found no new line, every line found was
+    reached by at least :data:`ABE_MIN_HITS` converged starts and the number of
+    lines is even (else it runs every row, also when no line is found). The lines
+    found are those of the fixed run over the same first rows (the starts are
+    taken in order). Returns
+    ``(lines, (converged, stalled, steps), search)``, ``search`` an
+    :class:`ABESearch`.
+    """
     B = np.ascontiguousarray(B, dtype=float)
     X = np.array(X, dtype=float, order="C")
     X /= np.linalg.norm(X, axis=1, keepdims=True)
+    n = X.shape[0]
     scale = max(float(np.max(np.abs(B))), 1e-300) if B.size else 1e-300
     lines = np.empty_like(X)
+    hits = np.zeros(n, dtype=np.int64)
     stats = np.zeros(3, dtype=np.int64)
-    count = _abe_multistart_kernel(B, X, scale, _ABE_MAXIT, _ABE_PATIENCE, _ABE_POLISH, lines, stats)
-    return [lines[i].copy() for i in range(count)], tuple(int(v) for v in stats)
+    step = n if not adaptive else max(1, int(batch or abe_batch_size(B.shape[1])))
+    most = 2 ** (B.shape[1] - 1)  # (Bezout: the most lines there can be)
+    count = 0
+    quiet = 0
+    done = 0
+    batches = 0
+    last_new = 0
+    history = []
+    stopped = "cap"
+    while done < n:
+        end = min(n, done + step)
+        new = _abe_multistart_kernel(B, X, done, end, scale, _ABE_MAXIT, _ABE_PATIENCE,
+                                     _ABE_POLISH, lines, count, hits, stats)
+        if new > count:
+            quiet = 0
+            last_new = end
+        else:
+            quiet += 1
+        count = new
+        done = end
+        batches += 1
+        history.append(count)
+        if not adaptive or done >= n:
+            continue
+        if count >= most:
+            stopped = "all lines"
+            break
+        if count > 0 and count % 2 == 0 and quiet >= ABE_QUIET_BATCHES \
+                and int(np.min(hits[:count])) >= ABE_MIN_HITS:
+            stopped = "no new line"
+            break
+    st = tuple(int(v) for v in stats)
+    search = ABESearch(done, n, st[0], st[1], st[2], count, batches, stopped, last_new,
+                        tuple(history))
+    return [lines[i].copy() for i in range(count)], st, search
 
 
-def _solve_abe(B, rng, n_starts):
-    """Real unit solutions of ``xi^T B_j xi = 0`` (j = 1..d-1), one per line."""
+def _solve_abe(B, rng, n_starts, adaptive: bool = True):
+    """Real unit solutions of ``xi^T B_j xi = 0`` (j = 1..d-1), one per line, and the
+    degeneracy flag (``d = 2`` only)."""
+    lines, degenerate, _ = _solve_abe_search(B, rng, n_starts, adaptive)
+    return lines, degenerate
+
+
+def _solve_abe_search(B, rng, n_starts, adaptive: bool = True):
+    """:func:`_solve_abe` and the :class:`ABESearch` (``None`` for ``d = 2``)."""
     m, d, _ = B.shape
     if d == 2:
         b = B[0]
@@ -710,10 +846,10 @@ def _solve_abe(B, rng, n_starts):
         C = b[0, 1]
         rho = math.hypot(Bc, C)
         if rho <= 1e-14 * max(abs(A), 1e-300):
-            return [], abs(A) <= 1e-12  # no line, or every direction (degenerate)
+            return [], abs(A) <= 1e-12, None  # no line, or every direction (degenerate)
         x = -A / rho
         if abs(x) > 1.0:
-            return [], False
+            return [], False, None
         phi = math.atan2(C, Bc)
         out = []
         for sgn in (1.0, -1.0):
@@ -721,11 +857,11 @@ def _solve_abe(B, rng, n_starts):
             out.append(np.array([math.cos(th), math.sin(th)]))
         if abs(abs(x) - 1.0) < 1e-12:
             out = out[:1]
-        return out, False
-    # multistart Newton on [xi^T B_j xi = 0, |xi|^2 = 1], compiled, start by start
+        return out, False, None
+    # multistart Newton on [xi^T B_j xi = 0, |xi|^2 = 1], compiled, batch by batch
     X = rng.standard_normal((n_starts, d))
-    out, _stats = _abe_multistart(B, X)
-    return out, False
+    out, _stats, search = _abe_search(B, X, adaptive=adaptive)
+    return out, False, search
 
 
 @dataclass(frozen=True)
@@ -741,25 +877,64 @@ class BifurcationDirections:
         directions): second order does not decide.
     abe : (d-1, d, d) ndarray
         The quadratic forms of the bifurcation equations in the kernel basis.
+    search : ABESearch or None
+        What the multistart did (``d >= 3``; ``None`` for the closed form of ``d = 2``).
     """
 
     rays: list
     degenerate: bool
     abe: np.ndarray = field(repr=False)
+    search: ABESearch | None = None
+
+    def info(self) -> dict:
+        """The record of the search for a diagram point's ``info["abe_search"]``:
+        starts run and allowed, converged starts, lines and rays found, why it stopped."""
+        if self.search is None:
+            return {"method": "closed form" if self.abe.shape[1] == 2 else "none",
+                    "rays": len(self.rays)}
+        s = self.search
+        return {"method": "multistart", "starts": s.starts, "cap": s.cap, "batches": s.batches,
+                "converged": s.converged, "lines": s.lines, "rays": len(self.rays),
+                "stopped": s.stopped, "last_new": s.last_new}
 
 
 def bifurcation_tangents(problem, analysis: PointAnalysis, *, n_starts: int | None = None,
-                         seed: int = 0) -> BifurcationDirections:
+                         seed: int = 0, adaptive: bool = True) -> BifurcationDirections:
     """All real tangent rays at a bifurcation point from the algebraic bifurcation equations.
 
     With ``Phi`` an orthonormal basis of ``ker J`` (``d`` columns) and ``Psi`` one of
     the left kernel (``d - 1`` columns), a branch through the point has tangent
     ``t = Phi xi`` with ``psi_j^T R''[t, t] = 0`` for every ``j``: ``d - 1``
     homogeneous quadratics in ``d`` unknowns, solved for every real unit ``xi``
-    (closed form for ``d = 2``; vectorised multistart Newton on the sphere
-    otherwise, ``n_starts`` default ``60 * 2^(d-1)``, capped at 4000).
+    (closed form for ``d = 2``; compiled multistart Newton on the sphere otherwise).
     ``R''`` is computed by Taylor arithmetic (no finite differences).
+
+    The multistart runs its random starts in batches of ``max(16, 4 * 2^(d-1))``
+    and stops after a batch when ``2^(d-1)`` lines are found (the most there can
+    be), or when the last two batches found no new line, every line found was
+    reached by at least eight converged starts and the number of lines is even
+    (complex lines come in pairs), or when ``n_starts`` starts are spent (default
+    ``60 * 2^(d-1)``, at most 4000); with no line found it runs all of them. The lines it returns are those of the run of
+    all ``n_starts`` over the same first starts. What it did is in
+    ``search`` (:class:`ABESearch`; :meth:`BifurcationDirections.info`).
+
+    Parameters
+    ----------
+    problem : Problem
+    analysis : PointAnalysis
+        The rank analysis at the point (:func:`analyze_point`).
+    n_starts : int, optional
+        Cap of the multistart's starts (``d >= 3``).
+    seed : int
+        Seed of the random starts.
+    adaptive : bool
+        Stop when the batches stop finding lines (default); ``False`` runs all
+        ``n_starts`` starts (an exhaustive search at a fixed cost).
     """
+    from ..errors import InputError
+    if n_starts is not None and (isinstance(n_starts, bool) or not isinstance(n_starts, (int, np.integer))
+                                 or n_starts < 1):
+        raise InputError(f"`n_starts` must be an integer >= 1, got {n_starts!r}")
     Phi = analysis.kernel
     Psi = analysis.left_kernel
     d = Phi.shape[1]
@@ -767,15 +942,15 @@ def bifurcation_tangents(problem, analysis: PointAnalysis, *, n_starts: int | No
         return BifurcationDirections([], False, np.zeros((0, d, d)))
     B = _abe_matrices(problem, analysis.U, Phi, Psi)
     if n_starts is None:
-        n_starts = min(4000, 60 * 2 ** (d - 1))
+        n_starts = min(ABE_MAX_STARTS, ABE_STARTS_FACTOR * 2 ** (d - 1))
     rng = np.random.default_rng(seed)
-    lines, degenerate = _solve_abe(B, rng, n_starts)
+    lines, degenerate, search = _solve_abe_search(B, rng, int(n_starts), adaptive=bool(adaptive))
     rays = []
     for xi in lines:
         t = Phi @ xi
         t /= np.linalg.norm(t)
         rays.extend([t, -t])
-    return BifurcationDirections(rays, degenerate, B)
+    return BifurcationDirections(rays, degenerate, B, search)
 
 
 def _probe_args(problem):

@@ -190,7 +190,8 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
         Q = dg.add_point(an0.kind, start.U, kernel_dim=an0.kernel_dim, rays=dirs.rays,
                          explored=[None] * len(dirs.rays),
                          info={"singular_values": an0.singular_values.tolist(),
-                               "degenerate_abe": dirs.degenerate, "detected_by": "start point"})
+                               "degenerate_abe": dirs.degenerate, "detected_by": "start point",
+                               "abe_search": dirs.info()})
         start.info["bifurcation_point"] = Q.id
         jobs = deque((Q.id, j, r) for j, r in enumerate(dirs.rays))
     else:
@@ -259,7 +260,8 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
                                  explored=[None] * len(dirs.rays),
                                  info={"singular_values": an.singular_values.tolist(),
                                        "degenerate_abe": dirs.degenerate,
-                                       "detected_by": bp.info.get("detected_by", "")})
+                                       "detected_by": bp.info.get("detected_by", ""),
+                                       "abe_search": dirs.info()})
                 for j, r in enumerate(dirs.rays):
                     jobs.append((Q.id, j, r))
             end_id = Q.id

@@ -343,6 +343,7 @@ class _Explorer:
         P.rays = dirs.rays
         P.explored = [None] * len(dirs.rays)
         P.info["degenerate_abe"] = dirs.degenerate
+        P.info["abe_search"] = dirs.info()
         return P, True
 
     def queue_rays(self, P) -> None:
