@@ -162,13 +162,27 @@ class ANMOptions:
         any correction), is at most ``residual_tol``; a step that exceeds it is
         shortened before it is taken. ``None`` switches the bound off (steps
         from ``eps`` alone, the polynomial then being only as accurate as the
-        series truncation at ``a*``). Default 1e-10. Exceptions: the step across
-        a bifurcation point found from the series with ``bifurcations="record"``
-        (its cleaned series is only checked to 1e-6 at its end) and the short
-        connector or re-expansion segments that end a branch on a located
-        bifurcation point. The bound is on the residual: near a singular point,
-        where the Jacobian is nearly singular, the distance to the true branch
-        can be much larger than the residual.
+        series truncation at ``a*``). Default 1e-10. The pieces that are not ANM
+        steps are held to it as well (:mod:`continuation._pieces`): the end piece
+        of a branch cut at a located bifurcation point (on the series re-expanded
+        near it) is checked like a step and, beyond the longest step that passes,
+        replaced by a connector; a connector (also the one from a bifurcation
+        point to the first corrected point of a branch leaving it, in
+        :func:`~continuation.explore`) is a piecewise cubic Hermite curve through
+        Newton-corrected points of the branch, halved until the residual sampled
+        at 7 interior points of every piece is at most ``residual_tol / 2``. The
+        curve is continuous with a continuous tangent where connector pieces
+        join; at the bifurcation point itself the residual is zero and the
+        branch ends there. A connector that cannot be brought within the bound
+        (12 halvings, or no corrected interior point) is kept and reported with
+        its sampled residual (``meta["unbounded_connectors"]`` of the diagram;
+        ``info["end_pieces"]`` of the located point in ``branch.bifurcations``).
+        The one exception is the step
+        across a bifurcation point found from the series with
+        ``bifurcations="record"`` (its cleaned series is only checked to 1e-6 at
+        its end). The bound is on the residual: near a singular point, where the
+        Jacobian is nearly singular, the distance to the true branch can be much
+        larger than the residual.
     max_steps : int
         Maximum number of steps.
     lam_range : (float, float) or None

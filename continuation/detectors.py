@@ -30,6 +30,7 @@ import numpy as np
 
 from . import _kernels as K
 from ._workspace import _Workspace
+from ._pieces import bounded_end_pieces
 from .bifurcation import analyze_point, clean_series, locate_bifurcation, locate_dip, series_indicator
 from .branch import Segment, SpecialPoint
 from .errors import TaylorDomainError
@@ -200,13 +201,21 @@ class SeriesDetector(_DetectorBase):
         log.info("%s at %s = %.12g (kernel dim %d, from the series)", an.kind,
                  cont.problem.lam_name, U[-1], an.kernel_dim)
         if cont.options.bifurcations == "stop":
+            # (the end pieces held to the residual bound: bounded_end_pieces)
             if near is None:
-                cont.segments.append(Segment(clean, a, st.s, math.nan, 0.0, 0.0, U.copy()))
+                pieces, worst = bounded_end_pieces(cont, clean, a, st.s, U, t)
             else:
                 a_e, c2, b = near
+                s_e = st.s
                 if a_e > 0:
-                    cont.segments.append(Segment(clean, a_e, st.s, math.nan, 0.0, 0.0, c2[0].copy()))
-                cont.segments.append(Segment(c2, b, st.s + a_e, math.nan, 0.0, 0.0, U.copy()))
+                    lead, _ = bounded_end_pieces(cont, clean, a_e, st.s, c2[0].copy(),
+                                                 c2[1] / np.linalg.norm(c2[1]))
+                    cont.segments.extend(lead)
+                    s_e = lead[-1].s1
+                pieces, worst = bounded_end_pieces(cont, c2, b, s_e, U, t)
+            cont.segments.extend(pieces)
+            if len(pieces) > 1 or worst > 0.0:
+                info["end_pieces"] = {"pieces": len(pieces), "residual": worst}
             cont.state.step += 1
             cont.counters.steps += 1
             return cont._end_at(U, t, cont.segments[-1].s1)
@@ -275,8 +284,12 @@ class SignChangeDetector(_DetectorBase):
             if a_e > 0:
                 cont.segments.append(Segment(seg.coeffs, a_e, seg.s0, seg.rcond, seg.residual_end,
                                              seg.correction, coeffs[0].copy()))
-            cont.segments.append(Segment(coeffs, b, seg.s0 + a_e, math.nan, 0.0, 0.0, U.copy()))
-            s_end = seg.s0 + a_e + b
+            # (held to the residual bound: the series up to where it passes, then a connector)
+            pieces, worst = bounded_end_pieces(cont, coeffs, b, seg.s0 + a_e, U, t)
+            cont.segments.extend(pieces)
+            s_end = pieces[-1].s1
+            if len(pieces) > 1 or worst > 0.0:
+                info["end_pieces"] = {"pieces": len(pieces), "residual": worst}
         pt = SpecialPoint(kind, s_end, U, t, "", info)
         cont.bifurcations[-1] = pt
         return cont._end_at(U, t, s_end)

@@ -9,10 +9,11 @@ from dataclasses import replace
 
 import numpy as np
 
+from ._pieces import bounded_hermite
 from ._workspace import _Workspace
 from .anm import START_TOL, ANMContinuer, ANMOptions, initial_tangent
 from .bifurcation import analyze_point, bifurcation_tangents, start_on_ray
-from .branch import Branch, Segment, Termination
+from .branch import Branch, Termination
 from .diagram import Diagram
 from .errors import ConvergenceError, SingularJacobianError
 from .exploration_singular import (explore_singular, is_singular_start, lam_window, reduce_lam,
@@ -32,19 +33,18 @@ RAY_START_DIVISORS = (1, 10, 100)
 GUESS_SINGULAR_RTOL = 1e-4
 
 
-def _connector(P, ray, U_s, t_s):
-    """Cubic Hermite segment from ``P`` (tangent ``ray``) to ``U_s`` (tangent ``t_s``)."""
-    h = float(np.linalg.norm(U_s - P))
-    D = U_s - P - ray * h
-    E = t_s - ray
-    c3 = (E * h - 2.0 * D) / h ** 3
-    c2 = (3.0 * D - E * h) / h ** 2
-    return Segment(np.stack([P, ray, c2, c3]), h, 0.0, math.nan, 0.0, 0.0, U_s.copy())
+def _connector(ws, P, ray, U_s, t_s, rtol):
+    """The connector from the bifurcation point ``P`` (tangent ``ray``) to the first
+    corrected point ``U_s`` (tangent ``t_s``) of a branch leaving it: a piecewise cubic
+    Hermite curve through corrected points of the branch, each piece within the
+    residual bound ``rtol`` (:func:`~continuation._pieces.bounded_hermite`). Returns
+    ``(segments, worst)``, ``worst`` the largest sampled residual of its pieces."""
+    return bounded_hermite(ws, P, ray, U_s, t_s, rtol)
 
 
-def _shifted(branch: Branch, first: Segment) -> Branch:
-    h = first.a_max
-    segs = [first] + [replace(s, s0=s.s0 + h) for s in branch.segments]
+def _shifted(branch: Branch, first: list) -> Branch:
+    h = first[-1].s1
+    segs = list(first) + [replace(s, s0=s.s0 + h) for s in branch.segments]
     bifs = [replace(p, s=p.s + h) for p in branch.bifurcations]
     return Branch(branch.problem, segs, branch.termination, branch.counters, branch.options,
                   direction=branch.direction, message=branch.message, bifurcations=bifs)
@@ -200,6 +200,7 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
     bounds: dict[str, int] = {}
     messages: list[str] = []  # why branches that did not end at a bifurcation point stopped
     failures: list[dict] = []  # rays along which no branch could be started, and why
+    unbounded: list[dict] = []  # connectors that could not be brought within residual_tol
     while jobs:
         if len(dg.branches) >= max_branches:
             break
@@ -246,7 +247,12 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
             messages.append(br.message)
             continue
         if ray_idx is not None:
-            br = _shifted(br, _connector(P.U, t, U_s, br.segments[0].tangent))
+            pieces, worst = _connector(ws, P.U, t, U_s, br.segments[0].tangent, opts.residual_tol)
+            if opts.residual_tol is not None and worst > opts.residual_tol:
+                unbounded.append({"point": P.id, "ray": ray_idx, "residual": worst})
+                log.warning("the connector from point %d along ray %d has residual %.2e > "
+                            "residual_tol", P.id, ray_idx, worst)
+            br = _shifted(br, pieces)
         end_id = None
         if br.termination is Termination.BIFURCATION:
             bp = br.bifurcations[-1]
@@ -297,6 +303,7 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
         log.warning("no branch could be traced from the start point: %s", "; ".join(messages))
     dg.meta.update({"bounds": bounds, "messages": messages, "pending": pending,
                     "failed_rays": len(failures), "failures": failures,
+                    "unbounded_connectors": unbounded,
                     "budget_exhausted": bool(jobs) and len(dg.branches) >= max_branches,
                     "counters": dg.counters.as_dict()})
     return dg
