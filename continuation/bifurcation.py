@@ -914,9 +914,12 @@ def bifurcation_tangents(problem, analysis: PointAnalysis, *, n_starts: int | No
     be), or when the last two batches found no new line, every line found was
     reached by at least eight converged starts and the number of lines is even
     (complex lines come in pairs), or when ``n_starts`` starts are spent (default
-    ``60 * 2^(d-1)``, at most 4000); with no line found it runs all of them. The lines it returns are those of the run of
-    all ``n_starts`` over the same first starts. What it did is in
-    ``search`` (:class:`ABESearch`; :meth:`BifurcationDirections.info`).
+    ``60 * 2^(d-1)``, at most 4000); with no line found it runs all of them.
+    The starts are taken in order, so the lines are those the run of all
+    ``n_starts`` finds within the same first starts, in the same order (a line
+    whose basin is much smaller than those of the lines found may be missed
+    where the fixed run would reach it; ``adaptive=False`` runs them all). What
+    it did is in ``search`` (:class:`ABESearch`; :meth:`BifurcationDirections.info`).
 
     Parameters
     ----------

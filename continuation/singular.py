@@ -64,6 +64,7 @@ import numpy as np
 
 from ._workspace import STATUS_OK
 from .anm import ANMContinuer, ANMOptions, initial_tangent
+from ._pieces import sampled_residual
 from .branch import Branch, Counters, Segment, Termination
 from .problem import Problem, _check_int
 from .singular_kernel import (KernelAnalysis, kernel_analysis)  # noqa: F401
@@ -144,7 +145,10 @@ class SingularCurve:
         Summed over the pieces.
     jumps : list of dict
         Singular points of the extended system jumped over (``lam_from``,
-        ``lam_to``, ``length`` of the Hermite bridge, ``residual`` after the correction).
+        ``lam_to``, ``length`` of the Hermite bridge, ``residual`` after the correction,
+        ``bridge_residual`` the residual max-norm of the extended system sampled at 7
+        interior points of the bridge; a warning is logged when it exceeds
+        ``residual_tol``).
     """
 
     base_problem: Problem
@@ -740,10 +744,17 @@ def continue_singular(problem: Problem, u0, lam0, direction: int = 1, *, v0=None
                 tj = initial_tangent(ext, landed, 1)
                 if tj @ te < 0:
                     tj = -tj
-                segs.append(_hermite_bridge(Xe, te, landed, tj, cont.state.s, opts.order))
+                bridge = _hermite_bridge(Xe, te, landed, tj, cont.state.s, opts.order)
+                # the bridge's residual (extended system), sampled inside it as connectors are
+                worst = sampled_residual(cont._probe, bridge)
+                segs.append(bridge)
                 jumps.append({"piece": piece, "lam_from": float(Xe[-1]),
                               "lam_to": float(landed[-1]), "length": float(segs[-1].a_max),
-                              "residual": float(res)})
+                              "residual": float(res), "bridge_residual": float(worst)})
+                if opts.residual_tol is not None and worst > opts.residual_tol:
+                    log.warning("continue_singular: the bridge over the singular point near "
+                                "%s = %.10g has residual %.2e > residual_tol", ext.lam_name,
+                                Xe[-1], worst)
                 msg = f"jumped over a singular point of the extended system near " \
                       f"{ext.lam_name} = {0.5 * (Xe[-1] + landed[-1]):.10g}"
             else:

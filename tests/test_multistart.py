@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from flexkin.continuation import bifurcation as bif
-from flexkin.continuation import explore
+from flexkin.continuation import Diagram, explore
 from flexkin.continuation.bifurcation import analyze_point, bifurcation_tangents
 from flexkin.continuation.exploration_singular import CROSSING, CROSSING_RTOL
 from flexkin.errors import InputError
@@ -58,9 +58,10 @@ def test_kernel6_points_same_rays_as_4000_fixed_starts_and_stops_early(vertical_
     assert (info["starts"], info["cap"], info["rays"], info["lines"]) == (s.starts, cap, 16, 8)
 
 
-def test_the_vertical_diagram_records_the_search(vertical_problem):
+def test_the_vertical_diagram_records_the_search(vertical_problem, tmp_path):
     """The two kernel-6 points of the vertical diagram: the rays the diagram stored
-    are those of 4000 fixed starts; their info records starts used and rays found."""
+    are those of 4000 fixed starts; their info records starts used and rays found,
+    and a JSON round trip keeps the record."""
     from flexkin.models import screw_motion_branches, screw_motion_state
     u0 = screw_motion_state(*screw_motion_branches(5.0, R, ALPHA)["plus_zero"])
     dg = explore(vertical_problem, u0, 5.0, lam_range=(-20.0, 20.0))
@@ -74,6 +75,9 @@ def test_the_vertical_diagram_records_the_search(vertical_problem):
         an = analyze_point(vertical_problem, P.U, scale=scale)
         ref = bifurcation_tangents(vertical_problem, an, n_starts=4000, adaptive=False)
         same_lines(P.rays, ref.rays)
+    dg.save(tmp_path / "d.json")
+    back = Diagram.load(tmp_path / "d.json")
+    assert [back.points[P.id].info["abe_search"] for P in pts] == [P.info["abe_search"] for P in pts]
 
 
 def test_circle_crossings_same_rays_as_4000_fixed_starts():

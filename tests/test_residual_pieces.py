@@ -158,6 +158,34 @@ def test_circle_pieces_at_the_defaults():
     assert worst <= BOUND, worst
 
 
+def test_singular_curve_bridges_record_their_residual(monkeypatch):
+    """The Hermite bridges of a singular curve over the crossings (corank 2, where the
+    extended system is singular): the residual of the extended system sampled inside
+    each is recorded and, densely sampled here, within the bound."""
+    from flexkin.continuation import exploration_singular as es
+    curves = []
+    add = es._Explorer.add_curve
+
+    def record(self, curve, *args, **kw):
+        curves.append(curve)
+        return add(self, curve, *args, **kw)
+
+    monkeypatch.setattr(es._Explorer, "add_curve", record)
+    m = ThreeUS(R, ALPHA)
+    p = m.problem(circle(10.0, 10.0))
+    explore(p, m.gyration(np.pi / 6, (1, 1, 1)), np.pi / 6)
+    n = 0
+    for curve in curves:
+        bridges = [(br.problem, s) for br in curve.branches for s in br.segments
+                   if math.isnan(s.rcond)]
+        assert len(bridges) == len(curve.jumps)
+        for (ext, seg), rec in zip(bridges, curve.jumps):
+            dense = max_residual(ext, seg)
+            assert rec["bridge_residual"] <= dense * (1 + 1e-12) and dense <= BOUND
+            n += 1
+    assert n >= 1
+
+
 # --- the end piece on a series, directly --------------------------------------------
 
 def _circle_problem():
