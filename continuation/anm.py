@@ -177,12 +177,11 @@ class ANMOptions:
         (12 halvings, or no corrected interior point) is kept and reported with
         its sampled residual (``meta["unbounded_connectors"]`` of the diagram;
         ``info["end_pieces"]`` of the located point in ``branch.bifurcations``).
-        The one exception is the step
-        across a bifurcation point found from the series with
-        ``bifurcations="record"`` (its cleaned series is only checked to 1e-6 at
-        its end). The bound is on the residual: near a singular point, where the
-        Jacobian is nearly singular, the distance to the true branch can be much
-        larger than the residual.
+        The one exception is the step across a bifurcation point found from the
+        series with ``bifurcations="record"`` (its cleaned series is only checked
+        to 1e-6 at its end). The bound is on the residual: near a singular point,
+        where the Jacobian is nearly singular, the distance to the true branch
+        can be much larger than the residual.
     max_steps : int
         Maximum number of steps.
     lam_range : (float, float) or None
