@@ -1116,3 +1116,304 @@ def poly_far_from_zero(p, a_max, rtol):
         s += abs(p[k] * x)
     return abs(p[0]) > (1.0 + rtol) * s
 
+
+
+# --- sparse node gradients (the sparse engine, issue 10) -------------------------------
+#
+# The structure of every node's gradient (which inputs it depends on) is computed once,
+# by propagating dependency sets through the tape (:func:`node_pattern`, CSR rows over
+# the nodes, column indices sorted); the values at a point then cost O(nonzeros of the
+# node gradients) (:func:`eval_jacobian_sparse`), never a dense (n_nodes, n_in) array.
+# The entries are the numbers of :func:`node_gradient` (the same scalar expressions; an
+# entry absent from a row is the exact zero the dense sweep would have used).
+
+@njit(cache=True)
+def _grow(col, need):
+    """``col`` with room for ``need`` entries (capacity doubled)."""
+    cap = col.shape[0]
+    if need <= cap:
+        return col
+    while cap < need:
+        cap *= 2
+    new = np.empty(cap, dtype=np.int64)
+    new[: col.shape[0]] = col
+    return new
+
+
+@njit(cache=True)
+def node_pattern(ops, ia, ib, n_in):
+    """Dependency sets of every node: ``(ptr, col)``, CSR rows over the nodes.
+
+    Row ``i`` lists, sorted, the inputs node ``i`` structurally depends on through
+    its gradient (:func:`node_gradient`): itself for an input, none for a constant,
+    the union of both arguments' sets for the binary forms (``add subtract multiply
+    divide arctan2``), the first argument's set otherwise (a partner row: its main
+    node's).
+    """
+    nn = ops.shape[0]
+    ptr = np.zeros(nn + 1, dtype=np.int64)
+    col = np.empty(max(16, 2 * nn), dtype=np.int64)
+    q = 0
+    for i in range(nn):
+        ptr[i] = q
+        op = ops[i]
+        if i < n_in:
+            col = _grow(col, q + 1)
+            col[q] = i
+            q += 1
+            continue
+        if op == CONST:
+            continue
+        a = ia[i]
+        if op == ADD or op == SUB or op == MUL or op == DIV or op == ATAN2:
+            b = ib[i]
+            pa = ptr[a]
+            ea = ptr[a + 1]
+            pb = ptr[b]
+            eb = ptr[b + 1]
+            col = _grow(col, q + (ea - pa) + (eb - pb))
+            while pa < ea or pb < eb:
+                if pb >= eb or (pa < ea and col[pa] < col[pb]):
+                    col[q] = col[pa]
+                    pa += 1
+                elif pa >= ea or col[pb] < col[pa]:
+                    col[q] = col[pb]
+                    pb += 1
+                else:
+                    col[q] = col[pa]
+                    pa += 1
+                    pb += 1
+                q += 1
+        else:  # unary in a (a partner row: a is its main node)
+            pa = ptr[a]
+            ea = ptr[a + 1]
+            col = _grow(col, q + (ea - pa))
+            for s in range(pa, ea):
+                col[q] = col[s]
+                q += 1
+    ptr[nn] = q
+    return ptr, col[:q].copy()
+
+
+@njit(cache=True)
+def node_gradient_sparse(T, ptr, col, val, i, op, a, b, c, p):
+    """Values ``val[ptr[i]:ptr[i+1]]`` of the gradient of node ``i`` (pattern of
+    :func:`node_pattern`) from its arguments' rows: the expressions of
+    :func:`node_gradient` entry by entry. Returns 0, 1 (domain error) or 2."""
+    if op == INPUT or op == PARTNER:
+        return 0
+    binary = False
+    ca = 1.0
+    cb = 0.0
+    dv = 1.0
+    part = -1
+    cp = 0.0
+    src = i
+    if op == CONST:
+        return 0
+    elif op == ADD:
+        binary = True
+        cb = 1.0
+    elif op == SUB:
+        binary = True
+        cb = -1.0
+    elif op == NEG or op == RSUBC:
+        ca = -1.0
+    elif op == ADDC:
+        ca = 1.0
+    elif op == MULC:
+        ca = p
+    elif op == MUL:
+        binary = True
+        ca = T[b, 0]
+        cb = T[a, 0]
+    elif op == SQR:
+        ca = 2.0 * T[a, 0]
+    elif op == DIV:
+        b0 = T[b, 0]
+        if b0 == 0.0:
+            return 1
+        binary = True
+        cb = -T[i, 0]
+        dv = b0
+    elif op == RDIVC:
+        a0 = T[a, 0]
+        if a0 == 0.0:
+            return 1
+        ca = -T[i, 0]
+        dv = a0
+    elif op == SQRT:
+        y0 = T[i, 0]
+        if y0 == 0.0:
+            return 1
+        dv = 2.0 * y0
+    elif op == EXP:
+        ca = T[i, 0]
+    elif op == EXPM1:  # a' + a' y (unary in a: the two terms of node_gradient)
+        v = T[i, 0]
+        pa = ptr[a]
+        for q in range(ptr[i], ptr[i + 1]):
+            g = val[pa + q - ptr[i]]
+            val[q] = (1.0 * g + v * g) / 1.0
+        return 0
+    elif op == LOG1P:
+        a0 = T[a, 0]
+        if not a0 > -1.0:
+            return 1
+        dv = 1.0 + a0
+    elif op == LOG:
+        a0 = T[a, 0]
+        if not a0 > 0.0:
+            return 1
+        dv = a0
+    elif op == POW or op == CBRT:
+        a0 = T[a, 0]
+        if op == CBRT:
+            if a0 == 0.0:
+                return 1
+        elif not a0 > 0.0:
+            return 1
+        f = (p + 1.0) * 1 - 1
+        v = T[i, 0]
+        pa = ptr[a]
+        for q in range(ptr[i], ptr[i + 1]):
+            val[q] = (f * val[pa + q - ptr[i]] * v) / (1 * a0)
+        return 0
+    elif op == SIN or op == SINH:
+        ca = T[c, 0]
+        part = c
+        cp = -T[i, 0] if op == SIN else T[i, 0]
+        src = a
+    elif op == TAN or op == TANH:
+        ca = T[c, 0]
+        part = c
+        cp = (2.0 if op == TAN else -2.0) * T[i, 0]
+        src = i
+    elif op == ASIN or op == ACOS:
+        s0 = T[b, 0]
+        if not s0 > 0.0:
+            return 1
+        ca = 1.0 if op == ASIN else -1.0
+        dv = s0
+    elif op == ATAN:
+        dv = T[b, 0]
+    elif op == ATAN2:
+        q0 = T[c, 0]
+        if not q0 > 0.0:
+            return 1
+        binary = True
+        ca = T[b, 0]
+        cb = -T[a, 0]
+        dv = q0
+    elif op == ABS:
+        a0 = T[a, 0]
+        if a0 == 0.0:
+            return 1
+        ca = 1.0 if a0 > 0.0 else -1.0
+    else:
+        return 2
+    if binary:
+        pa = ptr[a]
+        ea = ptr[a + 1]
+        pb = ptr[b]
+        eb = ptr[b + 1]
+        for q in range(ptr[i], ptr[i + 1]):
+            cq = col[q]
+            ga = 0.0
+            if pa < ea and col[pa] == cq:
+                ga = val[pa]
+                pa += 1
+            gb = 0.0
+            if pb < eb and col[pb] == cq:
+                gb = val[pb]
+                pb += 1
+            val[q] = (ca * ga + cb * gb) / dv
+    else:
+        pa = ptr[a]
+        for q in range(ptr[i], ptr[i + 1]):
+            val[q] = (ca * val[pa + q - ptr[i]]) / dv
+    if part >= 0:
+        ps = ptr[src]
+        for q in range(ptr[part], ptr[part + 1]):
+            val[q] = cp * val[ps + q - ptr[part]]
+    return 0
+
+
+@njit(cache=True)
+def eval_jacobian_sparse(T, ops, ia, ib, ic, pc, n_in, out, ptr, col, val, optr, x, r, data,
+                         check):
+    """Outputs ``r`` and the output Jacobian's values ``data`` (aligned with the
+    output pattern ``optr``: the rows of the outputs' nodes) at ``x``; ``val``
+    receives every node's gradient values. With ``check``, a node whose value or
+    gradient is not finite is reported as a failure (as :func:`anm_series` does).
+    Returns -1, or the node that failed."""
+    f = eval_values(T, ops, ia, ib, ic, pc, n_in, out, x, r)
+    if f >= 0:
+        return f
+    nn = ops.shape[0]
+    for j in range(n_in):
+        val[ptr[j]] = 1.0
+    for i in range(n_in, nn):
+        if node_gradient_sparse(T, ptr, col, val, i, ops[i], ia[i], ib[i], ic[i], pc[i]) != 0:
+            return i
+    if check:
+        for i in range(n_in, nn):
+            if not math.isfinite(T[i, 0]):
+                return i
+            for q in range(ptr[i], ptr[i + 1]):
+                if not math.isfinite(val[q]):
+                    return i
+    for j in range(out.shape[0]):
+        o = out[j]
+        s = optr[j] - ptr[o]
+        for q in range(ptr[o], ptr[o + 1]):
+            data[q + s] = val[q]
+    return -1
+
+
+@njit(cache=True)
+def sweep_rhs(T, ops, ia, ib, ic, pc, n_in, out, k, w):
+    """Order ``k`` of every node with the inputs' order-``k`` coefficient zero;
+    ``w`` receives the outputs'. Returns -1 or the node that failed."""
+    for j in range(n_in):
+        T[j, k] = 0.0
+    f = eval_order(T, ops, ia, ib, ic, pc, n_in, k)
+    if f >= 0:
+        return f
+    for j in range(out.shape[0]):
+        w[j] = T[out[j], k]
+    return -1
+
+
+@njit(cache=True)
+def sweep_set_input(T, ptr, col, val, n_in, k, Uk):
+    """Set the inputs' order-``k`` coefficient to ``Uk`` and add its linear part
+    (the node gradients times ``Uk``, O(nonzeros)) to every node's order ``k``."""
+    nn = T.shape[0]
+    for j in range(n_in):
+        T[j, k] = Uk[j]
+    for i in range(n_in, nn):
+        s = 0.0
+        for q in range(ptr[i], ptr[i + 1]):
+            s += val[q] * Uk[col[q]]
+        T[i, k] += s
+
+
+@njit(cache=True)
+def perm_parity(p):
+    """Sign (+1 or -1) of the permutation ``p`` (cycle decomposition, O(len(p)))."""
+    m = p.shape[0]
+    seen = np.zeros(m, dtype=np.bool_)
+    sign = 1
+    for i in range(m):
+        if seen[i]:
+            continue
+        j = i
+        length = 0
+        while not seen[j]:
+            seen[j] = True
+            j = p[j]
+            length += 1
+        if length % 2 == 0:
+            sign = -sign
+    return sign

@@ -34,7 +34,20 @@ STATUS_NOT_CONVERGED = -3
 
 
 class _Workspace:
-    """Work arrays of one problem at one order, and the compiled step kernels."""
+    """Work arrays of one problem at one order, and the compiled step kernels.
+
+    For a problem on the sparse engine (``problem.sparse``), ``_Workspace(problem,
+    order)`` is a :class:`continuation._sparse._SparseWorkspace` (same interface,
+    sparse Jacobians and a sparse bordered LU).
+    """
+
+    sparse = False
+
+    def __new__(cls, problem=None, order=None):
+        if cls is _Workspace and getattr(problem, "sparse", False):
+            from ._sparse import _SparseWorkspace
+            return object.__new__(_SparseWorkspace)
+        return object.__new__(cls)
 
     def __init__(self, problem: Problem, order: int):
         tape = problem.tape
@@ -73,6 +86,10 @@ class _Workspace:
         return K.newton_bordered(self.T, self.G, *self.args, self.out, U,
                                  np.ascontiguousarray(t, float), tol, maxit, self.LU, self.piv,
                                  self.r, self.J)
+
+    def domain_error(self):
+        """The typed error of the last status ``>= 0`` (a domain error at that node)."""
+        return self.tape.domain_error(self.status)
 
     def residual(self, U):
         """Residual max-norm ``max_i |R_i(U)|`` (compiled order-0 evaluation);

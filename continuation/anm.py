@@ -297,10 +297,21 @@ def step_length(coeffs, eps: float) -> float:
 
 
 def initial_tangent(problem: Problem, U, direction: int = 1) -> np.ndarray:
-    """Unit null vector of ``dR/dU`` at ``U``, oriented so that ``sign(dlam) = direction``."""
-    _, J = problem.jacobian_U(U)
-    _, sv, vt = np.linalg.svd(J)
-    t = vt[-1]
+    """Unit null vector of ``dR/dU`` at ``U``, oriented so that ``sign(dlam) = direction``.
+
+    Dense problems: the last right singular vector of ``J``. Sparse problems
+    (``problem.sparse``): the solution of ``[J; c^T] t = e_(n+1)`` by a sparse LU,
+    ``c = e_lam`` or, where that bordered matrix is singular (a fold), a fixed
+    pseudo-random ``c``, with one step of refinement
+    (:func:`continuation._sparse.null_vector`).
+    """
+    if getattr(problem, "sparse", False):
+        from ._sparse import null_vector
+        t = null_vector(problem, U)
+    else:
+        _, J = problem.jacobian_U(U)
+        _, sv, vt = np.linalg.svd(J)
+        t = vt[-1]
     if abs(t[-1]) > FOLD_TANGENT_TOL:
         t = t * np.sign(t[-1]) * direction
     else:  # at a fold: orient on the largest component
@@ -555,7 +566,7 @@ class ANMContinuer:
             if ws.status == STATUS_SINGULAR:
                 self._singular_stop(ws.rcond)
             else:
-                err = self.problem.tape.domain_error(ws.status)
+                err = ws.domain_error()
                 self._stop(Termination.DOMAIN, f"{Termination.DOMAIN.value}: {err}")
             return None
         c.series_orders += self.options.order - 1
@@ -565,7 +576,12 @@ class ANMContinuer:
         """The bordered determinant at the step start (from the LU of the series)
         and the detectors of phase ``"start"``. Returns whether the branch stops."""
         ws = self.ws
-        sign, logdet = bordered_det_sign_logdet(ws.LU, ws.piv)  # (one compiled call)
+        if ws.sparse:  # (from the step's sparse factors: O(n))
+            sign, logdet = ws.sign_logdet()
+            if self._rows is None:
+                self._rows = ws.row_norms_logsum()
+        else:
+            sign, logdet = bordered_det_sign_logdet(ws.LU, ws.piv)  # (one compiled call)
         if self._rows is None:  # fixed reference scale: the rows at the branch start
             rows = np.linalg.norm(np.vstack([ws.J, self.state.tangent]), axis=1)
             self._rows = float(np.sum(np.log(np.maximum(rows, TINY))))
@@ -587,8 +603,11 @@ class ANMContinuer:
         change over it, an end point that is itself singular, e.g. a bound placed
         exactly on a bifurcation point, or an interior dip). Returns whether the
         branch stopped at a point found there."""
-        _, J = self.problem.jacobian_U(Ue)
-        sign, logdet = np.linalg.slogdet(np.vstack([J, te]))
+        if self.ws.sparse:
+            sign, logdet = self.ws.sign_logdet_at(Ue, te)
+        else:
+            _, J = self.problem.jacobian_U(Ue)
+            sign, logdet = np.linalg.slogdet(np.vstack([J, te]))
         singular_end = logdet - self._rows < min(self._logdet) - SINGULAR_END_DROP
         changed = bool(sign and sign != self._det_sign)
         found = self._observe(StepContext("end", int(sign), float(logdet - self._rows),
@@ -752,7 +771,34 @@ class ANMContinuer:
         of the state over the last steps (a branch running off to infinity)."""
         st = self.state
         lam = f"{self.problem.lam_name} = {st.U[-1]:.10g}"
+        if self.problem.sparse:  # (the same test from sparse factors, O(nnz))
+            from ._sparse import equilibrated_rcond
+            try:
+                scaled_rcond, cols = equilibrated_rcond(self.problem, st.U, st.tangent, RUIZ_SWEEPS)
+            except TaylorDomainError:
+                scaled_rcond, cols = math.nan, np.zeros(1)
+        else:
+            scaled_rcond, cols = self._dense_scaled_rcond()
+        if not scaled_rcond > SCALED_RCOND_MIN:
+            self._stop(Termination.SINGULAR, f"{Termination.SINGULAR.value} at {lam} (rcond {rcond:.2e})")
+            return
+        size = self._sizes
+        k = min(len(size) - 1, GROWTH_STEPS)
+        grown = (f", max |U| = {size[-1]:.4g}, {size[-1] / size[-1 - k]:.3g} times its value "
+                 f"{k} steps before" if k > 0 and size[-1 - k] > 0 else "")
+        runs_off = k > 0 and size[-1] >= max(size) and size[-1] > RUN_OFF_GROWTH * size[-1 - k]
+        self._stop(Termination.BADLY_SCALED,
+                   f"{Termination.BADLY_SCALED.value} at {lam}: rcond {rcond:.2e}, but "
+                   f"{scaled_rcond:.2e} after equilibration by rows and columns (column norms "
+                   f"from {float(np.min(cols)):.3g} to {float(np.max(cols)):.3g}){grown}"
+                   + ("; the branch runs off towards infinity" if runs_off else ""))
+
+    def _dense_scaled_rcond(self):
+        """``(rcond, column norms)`` of the bordered matrix at the current point after
+        Ruiz equilibration (``sv_min / sv_max``; NaN where it cannot be evaluated)."""
+        st = self.state
         scaled_rcond = math.nan
+        cols = np.zeros(1)
         try:
             _, J = self.problem.jacobian_U(st.U)
             B = np.vstack([J, st.tangent])
@@ -767,19 +813,7 @@ class ANMContinuer:
                 scaled_rcond = float(sv[-1] / sv[0]) if sv[0] > 0 else 0.0
         except (TaylorDomainError, np.linalg.LinAlgError):
             pass
-        if not scaled_rcond > SCALED_RCOND_MIN:
-            self._stop(Termination.SINGULAR, f"{Termination.SINGULAR.value} at {lam} (rcond {rcond:.2e})")
-            return
-        size = self._sizes
-        k = min(len(size) - 1, GROWTH_STEPS)
-        grown = (f", max |U| = {size[-1]:.4g}, {size[-1] / size[-1 - k]:.3g} times its value "
-                 f"{k} steps before" if k > 0 and size[-1 - k] > 0 else "")
-        runs_off = k > 0 and size[-1] >= max(size) and size[-1] > RUN_OFF_GROWTH * size[-1 - k]
-        self._stop(Termination.BADLY_SCALED,
-                   f"{Termination.BADLY_SCALED.value} at {lam}: rcond {rcond:.2e}, but "
-                   f"{scaled_rcond:.2e} after equilibration by rows and columns (column norms "
-                   f"from {float(np.min(cols)):.3g} to {float(np.max(cols)):.3g}){grown}"
-                   + ("; the branch runs off towards infinity" if runs_off else ""))
+        return scaled_rcond, cols
 
     def _residual_bounded(self, coeffs, a):
         """The longest step ``<= a`` whose polynomial satisfies the residual bound.
@@ -797,11 +831,17 @@ class ANMContinuer:
         opts = self.options
         rtol = opts.residual_tol
         probe = self._probe
-        a, ok, evals, short, worst = K.residual_bounded_step(
-            probe.T, *probe.args, probe.out, np.ascontiguousarray(coeffs, dtype=float), float(a),
-            RESIDUAL_SAMPLES, float(rtol), float(opts.min_step), float(opts.order + 1),
-            RESIDUAL_CUT_MIN, RESIDUAL_CUT_MAX, RESIDUAL_SAFETY, STEP_CUT, self._U_work,
-            probe.r)
+        if probe.sparse:
+            a, ok, evals, short, worst = probe.residual_bounded_step(
+                coeffs, float(a), RESIDUAL_SAMPLES, float(rtol), float(opts.min_step),
+                float(opts.order + 1), RESIDUAL_CUT_MIN, RESIDUAL_CUT_MAX, RESIDUAL_SAFETY,
+                STEP_CUT)
+        else:
+            a, ok, evals, short, worst = K.residual_bounded_step(
+                probe.T, *probe.args, probe.out, np.ascontiguousarray(coeffs, dtype=float),
+                float(a), RESIDUAL_SAMPLES, float(rtol), float(opts.min_step),
+                float(opts.order + 1), RESIDUAL_CUT_MIN, RESIDUAL_CUT_MAX, RESIDUAL_SAFETY,
+                STEP_CUT, self._U_work, probe.r)
         self.counters.residual_evaluations += evals
         self.counters.residual_shortenings += short
         if ok:

@@ -22,6 +22,7 @@ with ``R''`` from the Taylor arithmetic.
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -782,7 +783,7 @@ def _probe_args(problem):
     """Scratch arrays and tape arrays for the compiled probes of ``problem``, or
     ``None`` when its Jacobian is not the one of its tape (a subclass overriding
     :meth:`Problem.jacobian_U`; then the probes go through that method)."""
-    if type(problem).jacobian_U is not Problem.jacobian_U:
+    if type(problem).jacobian_U is not Problem.jacobian_U or getattr(problem, "sparse", False):
         return None
     tape = problem.tape
     return (np.zeros((tape.n_nodes, 2)), np.empty((tape.n_nodes, problem.n + 1)), *tape.args(),
@@ -796,6 +797,29 @@ def _probe_error(problem, status):
     if status == _NOT_FINITE_POINT:
         return TaylorDomainError("probe", "the polynomial point is not finite")
     return TaylorDomainError("probe", "the Jacobian is not finite at the polynomial point")
+
+
+_PROBE_WS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # problem -> sparse probe
+
+
+def _sign_logdet_at(problem, U, t):
+    """``(sign, log|det [J(U); t^T]|)`` outside the compiled probes: sparse LU factors
+    for a sparse problem, else ``numpy.linalg.slogdet`` of ``problem.jacobian_U``."""
+    U = np.asarray(U, dtype=float)
+    t = np.asarray(t, dtype=float)
+    if not np.all(np.isfinite(U)):
+        raise _probe_error(problem, _NOT_FINITE_POINT)
+    if getattr(problem, "sparse", False):
+        from ._workspace import _Workspace
+        ws = _PROBE_WS.get(problem)
+        if ws is None:
+            ws = _PROBE_WS[problem] = _Workspace(problem, 2)
+        return ws.sign_logdet_at(U, t)
+    _, J = problem.jacobian_U(U)
+    if not np.all(np.isfinite(J)):
+        raise _probe_error(problem, _NOT_FINITE_JACOBIAN)
+    sign, logdet = np.linalg.slogdet(np.vstack([J, t]))
+    return int(sign), float(logdet)
 
 
 _NO_POINT = np.zeros((2, 1))
@@ -815,8 +839,7 @@ def _det_sign_on(problem, seg, a):
     """Sign of ``det [J(U(a)); U'(a)^T]`` at the polynomial point ``U(a)``."""
     args = _probe_args(problem)
     if args is None:
-        _, J = problem.jacobian_U(seg(a))
-        return int(np.sign(np.linalg.det(np.vstack([J, seg.derivative(a)]))))
+        return _sign_logdet_at(problem, seg(a), seg.derivative(a))[0]
     coeffs = np.ascontiguousarray(seg.coeffs, dtype=float)
     return _probe(problem, args, _ON_SEGMENT, coeffs, lo=a)[0]
 
@@ -899,8 +922,7 @@ def normalized_logdet(problem, U, t, ref: float = 0.0) -> float:
     """``log |det [J; t^T]| - ref`` (``-inf`` exactly at a singular point)."""
     args = _probe_args(problem)
     if args is None:
-        _, J = problem.jacobian_U(U)
-        sign, logdet = np.linalg.slogdet(np.vstack([J, t]))
+        sign, logdet = _sign_logdet_at(problem, U, t)
         return -math.inf if sign == 0 else float(logdet - ref)
     P = np.array([np.asarray(U, dtype=float), np.asarray(t, dtype=float)])
     sign, logdet, _ = _probe(problem, args, _AT_POINT, np.zeros((1, P.shape[1])), P)

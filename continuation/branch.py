@@ -461,12 +461,19 @@ class Branch:
         ws = _Workspace(self.problem, self.options.order)
         return ws.series(U, t)
 
-    def _refine(self, s, scalar, maxit=8):
+    def _refine(self, s, scalar, maxit=8, derivative=False):
         """Refine a root of ``scalar(coeffs) -> polynomial`` near pseudo-arc-length ``s``.
 
         The point is corrected onto ``R = 0``, the series is re-expanded there,
         the root nearest to ``a = 0`` of the new polynomial is taken by Newton's
-        method, and the loop repeats until the root is at the expansion point.
+        method, and the loop repeats until the root is at the expansion point
+        (within ``REFINE_TOL``). With ``derivative`` (the polynomial is the
+        derivative of a component, e.g. ``dlam/da`` for a fold), it has also
+        converged when moving to the root would change that component by at most
+        ``REFINE_TOL`` (``|p(0) a| / 2``): at a fold of a large problem the tangent's
+        ``lam`` component is only known to about ``eps cond(J)`` and the root's
+        position ``a = -p(0) / p'(0)`` wanders by that over the curvature, while the
+        fold's ``lam`` is already exact.
         """
         self._need_problem("refine")
         ws = _Workspace(self.problem, self.options.order)
@@ -500,7 +507,7 @@ class Branch:
                 break  # the re-expansion does not reach that far: keep the last point
             U, t = U_new, t_new
             shift += a
-            if abs(a) < REFINE_TOL:
+            if abs(a) < REFINE_TOL or (derivative and abs(0.5 * p[0] * a) <= REFINE_TOL):
                 ok = True
                 break
         ws.correct(U, t, REFINE_TOL, REFINE_NEWTON)
@@ -546,7 +553,7 @@ class Branch:
             # (where the start is an interior point), and is counted once
             if s >= self.length - tiny or (s <= tiny and not closed):
                 continue
-            U, t, s_ref, ok, res = self._refine(s, dcomp)
+            U, t, s_ref, ok, res = self._refine(s, dcomp, derivative=True)
             if ok is None:
                 continue
             label = self.names[component]

@@ -310,7 +310,11 @@ class DipDetector(_DetectorBase):
         g_start = cont._logdet[-2] if len(cont._logdet) >= 2 else g_end
         ws = cont._probe
         vals = np.empty(DIP_SAMPLES.size)
-        K.bordered_logdets(ws.T, ws.G, *ws.args, ws.out, seg.coeffs, DIP_SAMPLES * seg.a_max, vals)
+        if ws.sparse:  # (sparse LUs at the samples)
+            ws.bordered_logdets(seg.coeffs, DIP_SAMPLES * seg.a_max, vals)
+        else:
+            K.bordered_logdets(ws.T, ws.G, *ws.args, ws.out, seg.coeffs, DIP_SAMPLES * seg.a_max,
+                               vals)
         inner = float(np.min(vals)) - cont._rows
         if not inner < min(g_start, g_end) - INTERIOR_DIP_DROP:  # (a nan, a domain error, is not a dip)
             return False

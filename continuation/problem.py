@@ -27,6 +27,14 @@ def _check_positive(name, value):
     return float(value)
 
 
+#: ``Problem(jacobian=...)`` values.
+JACOBIAN_MODES = ("auto", "dense", "sparse")
+#: ``jacobian="auto"`` picks the sparse engine from this many unknowns...
+AUTO_SPARSE_MIN_N = 200
+#: ...when at most this fraction of the Jacobian's ``n (n + 1)`` entries are structural nonzeros.
+AUTO_SPARSE_MAX_DENSITY = 0.1
+
+
 class ArrayResidual:
     """A user residual called with its state as an array (picklable wrapper).
 
@@ -92,6 +100,17 @@ class Problem:
         Period of each component of ``U = (u, lam)`` (e.g. ``2 pi`` for an
         angle), ``None`` for a non-periodic one. Used to recognise closed
         branches and identical points modulo the periods.
+    jacobian : {"auto", "dense", "sparse"}
+        The engine's linear algebra. ``"dense"``: dense Jacobians and the
+        compiled dense bordered LU (best for small problems, e.g. the 3-US).
+        ``"sparse"``: Jacobians with the structure detected from the tape
+        (:meth:`~continuation.tape.Tape.jac_pattern`) and a sparse bordered LU
+        (SuperLU) for every step, correction, determinant and null vector
+        (:mod:`continuation._sparse`). ``"auto"`` (default) picks ``"sparse"``
+        when ``n >= 200`` (:data:`AUTO_SPARSE_MIN_N`) and the Jacobian's pattern
+        has at most 10 % nonzeros (:data:`AUTO_SPARSE_MAX_DENSITY`), else
+        ``"dense"``; the choice is :attr:`sparse`. Results do not depend on it
+        beyond rounding.
 
     Notes
     -----
@@ -129,7 +148,10 @@ class Problem:
     """
 
     def __init__(self, residual, n, *, lam_name="lam", state_names=None, params=None, name=None,
-                 periods=None, _tape=None):
+                 periods=None, jacobian="auto", _tape=None):
+        if jacobian not in JACOBIAN_MODES:
+            raise InputError(f"`jacobian` must be one of {', '.join(map(repr, JACOBIAN_MODES))}, "
+                             f"got {jacobian!r}")
         if not callable(residual):
             raise InputTypeError(f"`residual` must be callable, got {type(residual).__name__}")
         self.n = _check_int("n", n, 1)
@@ -164,8 +186,36 @@ class Problem:
         if tape.n_out != self.n:
             raise InputError(f"`residual` must return n = {self.n} values, got {tape.n_out}")
         self.tape: Tape = tape
-        self._T = np.zeros((tape.n_nodes, 2))
-        self._G = np.zeros((tape.n_nodes, self.n + 1))
+        self.jacobian_mode = jacobian
+        self.sparse = self._choose_sparse(jacobian)
+
+    def _choose_sparse(self, mode) -> bool:
+        """Whether the sparse engine runs this problem (the rule of ``jacobian``)."""
+        if mode == "dense":
+            return False
+        if type(self).jacobian_U is not Problem.jacobian_U:
+            if mode == "sparse":
+                raise InputError("`jacobian` = 'sparse' needs the Jacobian of the tape; this "
+                                 f"problem ({type(self).__name__}) overrides jacobian_U")
+            return False
+        if mode == "sparse":
+            return True
+        if self.n < AUTO_SPARSE_MIN_N:
+            return False
+        indptr, _ = self.tape.jac_pattern()
+        return int(indptr[-1]) <= AUTO_SPARSE_MAX_DENSITY * self.n * (self.n + 1)
+
+    def with_jacobian(self, jacobian: str) -> "Problem":
+        """A copy of this problem (sharing its tape) on the engine ``jacobian``
+        (``"auto"``, ``"dense"`` or ``"sparse"``, see the class docstring)."""
+        import copy
+        if jacobian not in JACOBIAN_MODES:
+            raise InputError(f"`jacobian` must be one of {', '.join(map(repr, JACOBIAN_MODES))}, "
+                             f"got {jacobian!r}")
+        new = copy.copy(self)
+        new.jacobian_mode = jacobian
+        new.sparse = new._choose_sparse(jacobian)
+        return new
 
     def wrap(self, dU) -> np.ndarray:
         """Differences of ``U`` reduced to ``(-P/2, P/2]`` on periodic components."""
@@ -212,6 +262,20 @@ class Problem:
     def jacobian_U(self, U):
         """``(R(U), dR/dU)`` for ``U`` of shape (n+1,)."""
         return self.tape.jacobian(U)
+
+    def jacobian_sparse(self, u, lam):
+        """``dR/dU = [R_u  R_lam]`` as a ``scipy.sparse.csr_array`` of shape (n, n + 1),
+        with the structure of the tape (:meth:`~continuation.tape.Tape.jac_pattern`:
+        structural nonzeros, some of which may be 0 at this point)."""
+        return self.jacobian_sparse_U(self._U(u, lam))[1]
+
+    def jacobian_sparse_U(self, U):
+        """``(R(U), dR/dU)`` for ``U`` of shape (n+1,), the Jacobian a
+        ``scipy.sparse.csr_array``."""
+        import scipy.sparse as sp
+        r, data = self.tape.jacobian_sparse(U)
+        indptr, indices = self.tape.jac_pattern()
+        return r, sp.csr_array((data, indices.copy(), indptr.copy()), shape=(self.n, self.n + 1))
 
     def series(self, coeffs) -> np.ndarray:
         """Taylor coefficients of ``R(U(a))`` for ``U(a) = sum_k coeffs[k] a^k``.
@@ -275,6 +339,8 @@ def solve(problem: Problem, lam: float, guess, *, tol: float = 1e-12, maxiter: i
     tol = _check_positive("tol", tol)
     maxiter = _check_int("maxiter", maxiter, 1)
     U = problem._U(guess, lam)
+    if getattr(problem, "sparse", False):
+        return _solve_sparse(problem, lam, U, tol, maxiter)
     n = problem.n
     step = 0.0  # no step taken yet
     res = float("inf")
@@ -296,6 +362,42 @@ def solve(problem: Problem, lam: float, guess, *, tol: float = 1e-12, maxiter: i
             raise SingularJacobianError(f"solve at {problem.lam_name} = {lam:g}", res, it,
                                         step, reason="stopped: R_u is singular")
         du = np.linalg.solve(Ju, -r)
+        step = float(np.max(np.abs(du)))
+        U[:n] += du
+        if not np.all(np.isfinite(U)):
+            break
+    raise ConvergenceError(f"solve at {problem.lam_name} = {lam:g}", res, min(it, maxiter), step)
+
+
+def _solve_sparse(problem: Problem, lam, U, tol, maxiter):
+    """:func:`solve` on the sparse engine: ``R_u`` from the tape's sparse Jacobian,
+    factorised by SuperLU at every iterate (singular: a pivot below 1e-14 times the
+    largest entry, the threshold of the bordered kernels)."""
+    import scipy.sparse as sp
+    from ._sparse import RCOND_SINGULAR, factorize
+    n = problem.n
+    indptr, indices = problem.tape.jac_pattern()
+    keep = indices < n
+    rows = np.repeat(np.arange(n), np.diff(indptr))[keep]
+    cols = indices[keep]
+    step = 0.0
+    res = float("inf")
+    it = 0
+    for it in range(maxiter + 1):
+        r, data = problem.tape.jacobian_sparse(U)
+        res = float(np.max(np.abs(r)))
+        if not np.isfinite(res):
+            break
+        if res <= tol:
+            return U[:n].copy()
+        if it == maxiter:
+            break
+        Ju = sp.csc_matrix((data[keep], (rows, cols)), shape=(n, n))
+        lu, rc = factorize(Ju)
+        if lu is None or rc < RCOND_SINGULAR:
+            raise SingularJacobianError(f"solve at {problem.lam_name} = {lam:g}", res, it,
+                                        step, reason="stopped: R_u is singular")
+        du = lu.solve(-r)
         step = float(np.max(np.abs(du)))
         U[:n] += du
         if not np.all(np.isfinite(U)):

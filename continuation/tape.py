@@ -243,6 +243,66 @@ class Tape:
             raise self.domain_error(f)
         return r, J
 
+    # --- sparse Jacobians (the protocol of the sparse engine, continuation._sparse) ---------
+    def _node_pattern(self):
+        """``(ptr, col)``: the dependency set of every node (computed once, cached)."""
+        cached = self.__dict__.get("_node_pattern_cache")
+        if cached is None:
+            cached = K.node_pattern(self.ops, self.ia, self.ib, np.int64(self.n_in))
+            object.__setattr__(self, "_node_pattern_cache", cached)
+        return cached
+
+    def jac_pattern(self):
+        """CSR structure ``(indptr, indices)`` of ``d out / d in``, shape ``(n_out, n_in)``.
+
+        Structural: an entry is present when the output depends on the input
+        through the operations of the tape (entries that vanish at some point,
+        e.g. ``x * y`` at ``y = 0``, are kept). Column indices are sorted per row.
+        Computed once by propagating dependency sets through the nodes (cost the
+        number of nonzeros of all node gradients) and cached.
+        """
+        cached = self.__dict__.get("_jac_pattern_cache")
+        if cached is None:
+            ptr, col = self._node_pattern()
+            lens = ptr[self.out + 1] - ptr[self.out]
+            indptr = np.zeros(self.n_out + 1, dtype=np.int64)
+            np.cumsum(lens, out=indptr[1:])
+            idx = np.concatenate([col[ptr[o]:ptr[o + 1]] for o in self.out]) if self.n_out \
+                else np.zeros(0, dtype=np.int64)
+            cached = (indptr, np.ascontiguousarray(idx, dtype=np.int64))
+            object.__setattr__(self, "_jac_pattern_cache", cached)
+        return cached
+
+    def jacobian_sparse(self, x):
+        """Outputs and the Jacobian's values aligned with :meth:`jac_pattern` at ``x``.
+
+        Cost: the nonzeros of the node gradients (no dense ``(n_nodes, n_in)``
+        array). Raises :class:`TaylorDomainError` outside the domain.
+
+        Returns
+        -------
+        r : (n_out,) ndarray
+        data : (nnz,) ndarray
+            ``scipy.sparse.csr_array((data, indices, indptr), (n_out, n_in))``
+            is the Jacobian.
+        """
+        x = self._inputs(x)
+        ptr, col = self._node_pattern()
+        optr, _ = self.jac_pattern()
+        T = np.zeros((self.n_nodes, 1))
+        val = np.empty(col.shape[0])
+        r = np.empty(self.n_out)
+        data = np.empty(int(optr[-1]))
+        f = K.eval_jacobian_sparse(T, *self.args(), np.int64(self.n_in), self.out, ptr, col, val,
+                                   optr, x, r, data, False)
+        if f >= 0:
+            raise self.domain_error(f)
+        return r, data
+
+    def sweep(self, order: int) -> "TapeSweep":
+        """A reusable :class:`TapeSweep` for the ANM recurrence up to ``order``."""
+        return TapeSweep(self, order)
+
     def series(self, coeffs) -> np.ndarray:
         """Output Taylor coefficients for input coefficients ``coeffs`` (K+1, n_in).
 
@@ -261,6 +321,78 @@ class Tape:
         if f >= 0:
             raise self.domain_error(f, T)
         return T[self.out].T.copy()
+
+
+class TapeSweep:
+    """The ANM recurrence on a :class:`Tape`, order by order (compiled; no dense arrays).
+
+    ``begin(U0)`` evaluates order 0 and the sparse node gradients at ``U0``;
+    ``rhs(k)`` the outputs' order-``k`` coefficients with the inputs' order-``k``
+    coefficient zero (the right-hand side of the ANM at order ``k``);
+    ``set_input(k, Uk)`` sets that coefficient and adds its linear part (the node
+    gradients times ``Uk``, O(nonzeros)) to every node. The protocol of
+    :mod:`continuation._sparse`.
+
+    Parameters
+    ----------
+    tape : Tape
+    order : int
+        Highest order ``K`` (the coefficient array is ``(n_nodes, K + 1)``).
+    """
+
+    def __init__(self, tape: Tape, order: int):
+        if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or order < 1:
+            raise InputError(f"`order` must be an integer >= 1, got {order!r}")
+        self.tape = tape
+        self.order = int(order)
+        self._args = tape.args()
+        self.ptr, self.col = tape._node_pattern()
+        self.optr, _ = tape.jac_pattern()
+        self.T = np.zeros((tape.n_nodes, self.order + 1))
+        self.val = np.empty(self.col.shape[0])
+        self.r = np.empty(tape.n_out)
+        self.data = np.empty(int(self.optr[-1]))
+        self._w = np.empty(tape.n_out)
+        self._rhs_done = 0
+
+    def domain_error(self, node: int) -> TaylorDomainError:
+        """The typed error of a failure at ``node`` (a status ``>= 0``)."""
+        return self.tape.domain_error(int(node), self.T)
+
+    def _fail(self, node):
+        err = self.tape.domain_error(int(node))
+        err.node = int(node)
+        return err
+
+    def begin(self, U0):
+        """Order 0 and the Jacobian values at ``U0``: ``(r, data)`` (views reused by the
+        next call). Raises :class:`TaylorDomainError` (attribute ``node``) where the
+        residual or a gradient is not defined or not finite."""
+        x = self.tape._inputs(U0)
+        f = K.eval_jacobian_sparse(self.T, *self._args, np.int64(self.tape.n_in), self.tape.out,
+                                   self.ptr, self.col, self.val, self.optr, x, self.r, self.data,
+                                   True)
+        if f >= 0:
+            raise self._fail(f)
+        self._rhs_done = 0
+        return self.r, self.data
+
+    def rhs(self, k: int) -> np.ndarray:
+        """``(n_out,)`` outputs' order-``k`` coefficients with the order-``k`` input zero."""
+        f = K.sweep_rhs(self.T, *self._args, np.int64(self.tape.n_in), self.tape.out,
+                        np.int64(k), self._w)
+        if f >= 0:
+            raise self._fail(f)
+        self._rhs_done = k
+        return self._w
+
+    def set_input(self, k: int, Uk):
+        """Set the inputs' order-``k`` coefficient and make every node's consistent."""
+        if self._rhs_done != k:
+            self.rhs(k)
+        K.sweep_set_input(self.T, self.ptr, self.col, self.val, np.int64(self.tape.n_in),
+                          np.int64(k), np.ascontiguousarray(Uk, dtype=float))
+        self._rhs_done = 0
 
 
 def trace(func, n_in: int, *, call=None) -> Tape:

@@ -47,8 +47,10 @@ def _imports(path: pathlib.Path) -> set[str]:
 
 def test_branch_does_not_import_the_continuer():
     """``branch.py`` takes ``_Workspace`` from ``_workspace.py``, not back from ``anm.py``
-    (which imports ``branch.py``); ``_workspace.py`` imports neither."""
+    (which imports ``branch.py``); ``_workspace.py`` imports neither (only the sparse
+    workspace, ``_sparse.py``, which imports neither either)."""
     root = pathlib.Path(continuation.__file__).parent
     assert "anm" not in _imports(root / "branch.py")
-    assert _imports(root / "_workspace.py") <= {"_kernels", "problem"}
+    assert _imports(root / "_workspace.py") <= {"_kernels", "problem", "_sparse"}
+    assert _imports(root / "_sparse.py") <= {"_kernels", "_workspace", "errors"}
     assert "branch" in _imports(root / "anm.py")
