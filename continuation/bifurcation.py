@@ -30,7 +30,7 @@ from numba import njit
 
 from . import _kernels as K
 from ._workspace import STATUS_OK
-from .errors import TaylorDomainError
+from .errors import SingularJacobianError, TaylorDomainError
 from .problem import Problem
 
 
@@ -497,8 +497,16 @@ def analyze_point(problem, U, rtol: float = 1e-7, scale: float | None = None) ->
     A singular value counts as zero below ``rtol * scale``; ``scale`` defaults to
     the largest singular value of ``J`` at ``U`` (pass the norm of ``J`` at a
     nearby regular point when ``J`` may vanish entirely, e.g. a scalar problem).
+
+    On a sparse problem (``problem.sparse``) with ``n >= SPARSE_ANALYSIS_MIN_N``
+    (200) the analysis is sparse (:func:`_analyze_sparse`): ``singular_values``
+    then holds the largest singular value (a power-iteration estimate) followed by
+    the :data:`SPARSE_ANALYSIS_K` smallest, decreasing; the rank, kernels and
+    ``ru_singular`` have the dense meaning. Below that size the dense SVD is used.
     """
     U = np.asarray(U, dtype=float)
+    if getattr(problem, "sparse", False) and problem.n >= SPARSE_ANALYSIS_MIN_N:
+        return _analyze_sparse(problem, U, rtol, scale)
     _, J = problem.jacobian_U(U)
     n = problem.n
     W, s, Vt = np.linalg.svd(J, full_matrices=True)
@@ -510,6 +518,116 @@ def analyze_point(problem, U, rtol: float = 1e-7, scale: float | None = None) ->
     su = np.linalg.svd(J[:, :n], compute_uv=False)
     ru_sing = bool(su[-1] <= rtol * scale)
     return PointAnalysis(U.copy(), s, rank, kernel, left, ru_sing)
+
+
+#: ``analyze_point`` on a sparse problem uses the dense SVD below this many unknowns
+#: (exact, and cheap there), the sparse eigen-analysis from it on.
+SPARSE_ANALYSIS_MIN_N = 200
+#: Smallest singular values of ``J`` computed by the sparse analysis.
+SPARSE_ANALYSIS_K = 6
+#: Power iterations of the estimate of ``||R_u^-1||_2`` (the smallest singular value
+#: of ``R_u`` in the sparse analysis; a threshold test, not a value reported).
+POWER_ITERATIONS = 60
+
+
+def _sparse_J(problem, U):
+    from ._sparse import bordered_pattern
+    _, data = problem.tape.jacobian_sparse(np.ascontiguousarray(U, dtype=float))
+    return bordered_pattern(problem).jacobian(data)
+
+
+def _power_norm(matvec, rmatvec, m, iterations=POWER_ITERATIONS):
+    """``||A||_2`` by power iteration on ``A^T A`` (fixed start: deterministic)."""
+    x = np.random.default_rng(12345).standard_normal(m)
+    x /= np.linalg.norm(x)
+    s = 0.0
+    for _ in range(iterations):
+        y = rmatvec(matvec(x))
+        ny = float(np.linalg.norm(y))
+        if not ny > 0 or not math.isfinite(ny):
+            return 0.0 if ny == 0 else math.nan
+        s_new = math.sqrt(ny)
+        x = y / ny
+        if abs(s_new - s) <= 1e-10 * s_new:
+            s = s_new
+            break
+        s = s_new
+    return s
+
+
+def _sparse_norm2(J) -> float:
+    """An estimate of ``||J||_2`` for a sparse ``J``: :data:`POWER_ITERATIONS` power
+    iterations on ``J^T J`` from a fixed start (O(nnz) each). A lower bound,
+    within 1 % of the norm on the Jacobians measured (the beam and Bratu, whose top
+    singular values cluster, so that Lanczos to a tight tolerance needs thousands
+    of products): a scale for rank thresholds, with singular values orders of
+    magnitude on either side of them."""
+    return _power_norm(lambda x: J @ x, lambda y: J.T @ y, J.shape[1])
+
+
+def jacobian_scale(problem, U) -> float:
+    """``||J(U)||_2``: the dense SVD's for a dense problem, a power-iteration
+    estimate on the sparse Jacobian (:func:`_sparse_norm2`) for a sparse one."""
+    U = np.asarray(U, dtype=float)
+    if not getattr(problem, "sparse", False):
+        _, J = problem.jacobian_U(U)
+        return float(np.linalg.norm(J, 2))
+    return _sparse_norm2(_sparse_J(problem, U))
+
+
+def _analyze_sparse(problem, U, rtol, scale):
+    """:func:`analyze_point` for a large sparse problem: the smallest singular values
+    of ``J`` and their singular vectors from the symmetric augmented matrix
+    ``H = [[0, J], [J^T, 0]]`` (eigenvalues ``+-sigma_i`` and one 0), by shift-invert
+    Lanczos (``scipy.sparse.linalg.eigsh``, shift ``-1e-9 scale``: ``H`` itself is
+    singular) on a sparse LU; ``R_u`` singular from its sparse LU and the power
+    iteration on ``R_u^-T R_u^-1``."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+    from ._sparse import factorize
+    n = problem.n
+    m = n + 1
+    J = _sparse_J(problem, U)
+    top = _sparse_norm2(J)
+    scale = max(top, scale or 0.0) or 1.0
+    kk = min(SPARSE_ANALYSIS_K, n)
+    H = sp.bmat([[None, J], [J.T, None]], format="csc")
+    shift = 1e-9 * scale
+    Hs = sp.csc_matrix(H + shift * sp.eye(n + m, format="csc"))
+    lu, _ = factorize(Hs)
+    if lu is None:
+        raise SingularJacobianError("analyze_point", math.nan, 0, 0.0,
+                                    reason="the shifted augmented matrix is singular")
+    opinv = spla.LinearOperator(Hs.shape, matvec=lu.solve, dtype=float)
+    v0 = np.random.default_rng(54321).standard_normal(n + m)
+    lam, vec = spla.eigsh(H, k=2 * kk + 1, sigma=-shift, which="LM", OPinv=opinv, v0=v0,
+                          tol=1e-12)
+    order = np.argsort(np.abs(lam))
+    lam, vec = lam[order], vec[:, order]
+    small = np.abs(lam) <= rtol * scale
+    n_small = int(np.count_nonzero(small))
+    d = 1 + max(n_small - 1, 0) // 2          # the kernel of J
+    # singular values: sigma_i = |lambda| of the pairs (one of each), the structural 0 dropped
+    sv_small = np.sort(np.abs(lam[1:]))[::2][:kk] if lam.size > 1 else np.zeros(0)
+    s = np.concatenate([[top], np.sort(sv_small)[::-1]])
+    rank = n - (d - 1)
+    Y = vec[n:, :n_small] if n_small else vec[n:, :1]
+    X = vec[:n, :n_small] if n_small else np.zeros((n, 0))
+    uy, sy, _ = np.linalg.svd(Y, full_matrices=False)
+    kernel = uy[:, :d].copy()
+    if d >= 2:
+        ux, _, _ = np.linalg.svd(X, full_matrices=False)
+        left = ux[:, :d - 1].copy()
+    else:
+        left = np.zeros((n, 0))
+    Ju = sp.csc_matrix(J[:, :n])
+    luu, rc = factorize(Ju)
+    if luu is None:
+        ru_sing = True
+    else:
+        inv_norm = _power_norm(luu.solve, lambda y: luu.solve(y, trans="T"), n)
+        ru_sing = bool(not inv_norm < math.inf or 1.0 / inv_norm <= rtol * scale)
+    return PointAnalysis(np.asarray(U, dtype=float).copy(), s, rank, kernel, left, ru_sing)
 
 
 def _abe_matrices(problem, U, Phi, Psi):
@@ -979,5 +1097,6 @@ def start_on_ray(ws, U_point, ray, delta: float, tol: float = 1e-12):
 
 
 __all__ = ["BifurcationDirections", "PointAnalysis", "analyze_point", "bifurcation_tangents",
+           "jacobian_scale",
            "bordered_det_sign", "bordered_det_sign_logdet", "clean_series", "locate_bifurcation",
            "locate_dip", "normalized_logdet", "series_indicator", "start_on_ray"]

@@ -30,7 +30,8 @@ import numpy as np
 
 from . import _kernels as K
 from ._workspace import _Workspace
-from .bifurcation import analyze_point, clean_series, locate_bifurcation, locate_dip, series_indicator
+from .bifurcation import (analyze_point, clean_series, jacobian_scale, locate_bifurcation,
+                           locate_dip, series_indicator)
 from .branch import Segment, SpecialPoint
 from .errors import TaylorDomainError
 
@@ -189,8 +190,7 @@ class SeriesDetector(_DetectorBase):
             return None
         if self._known(U):
             return None
-        _, J0 = cont.problem.jacobian_U(st.U)
-        an = analyze_point(cont.problem, U, scale=float(np.linalg.norm(J0, 2)))
+        an = analyze_point(cont.problem, U, scale=jacobian_scale(cont.problem, st.U))
         if an.kernel_dim < 2:
             return None
         info = {"kernel_dim": an.kernel_dim, "singular_values": an.singular_values.tolist(),
@@ -249,8 +249,7 @@ class SignChangeDetector(_DetectorBase):
         if found is None:  # the sign change is not confirmed on the corrected branch
             return False
         U, t, a, near = found
-        _, J0 = cont.problem.jacobian_U(seg.start)
-        an = analyze_point(cont.problem, U, scale=float(np.linalg.norm(J0, 2)))
+        an = analyze_point(cont.problem, U, scale=jacobian_scale(cont.problem, seg.start))
         geo, a_b, _ = series_indicator(seg.coeffs)
         kind = an.kind if an.kernel_dim >= 2 else "bifurcation (unconfirmed rank)"
         info = {"kernel_dim": an.kernel_dim, "singular_values": an.singular_values.tolist(),
@@ -345,8 +344,7 @@ class DipDetector(_DetectorBase):
         seg = cont.segments[j]
         U = seg(a)
         t = seg.unit_tangent(a)
-        _, J0 = cont.problem.jacobian_U(seg.start)
-        an = analyze_point(cont.problem, U, scale=float(np.linalg.norm(J0, 2)))
+        an = analyze_point(cont.problem, U, scale=jacobian_scale(cont.problem, seg.start))
         if an.kernel_dim < 2:
             return False
         info = {"kernel_dim": an.kernel_dim, "singular_values": an.singular_values.tolist(),

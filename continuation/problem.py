@@ -257,10 +257,17 @@ class Problem:
 
     def jacobian(self, u, lam) -> np.ndarray:
         """``dR/dU = [R_u  R_lam]``, shape (n, n + 1)."""
+        if self.sparse:
+            return self.jacobian_sparse_U(self._U(u, lam))[1].toarray()
         return self.tape.jacobian(self._U(u, lam))[1]
 
     def jacobian_U(self, U):
-        """``(R(U), dR/dU)`` for ``U`` of shape (n+1,)."""
+        """``(R(U), dR/dU)`` for ``U`` of shape (n+1,) (a dense array; on the sparse
+        engine assembled from :meth:`jacobian_sparse_U`, O(nonzeros) work and the
+        ``n (n + 1)`` array itself)."""
+        if self.sparse:
+            r, J = self.jacobian_sparse_U(U)
+            return r, J.toarray()
         return self.tape.jacobian(U)
 
     def jacobian_sparse(self, u, lam):

@@ -15,7 +15,7 @@
   folds and bifurcation points to 1e-10 and the same branch structure.
 * The 1-D Bratu problem at n = 10,000 through its fold on the sparse engine, the fold
   against Newton's method on the extended system ``[R; J v; l^T v - 1]`` solved here
-  with ``scipy.sparse.linalg.spsolve`` (slow-marked).
+  with ``scipy.sparse.linalg.spsolve`` (about 5 s).
 """
 
 from __future__ import annotations
@@ -279,3 +279,113 @@ def test_beam_explore_dense_vs_sparse():
         return sorted((round(float(b.branch.segments[-1].end[-1]), 8),
                        round(float(b.branch.segments[-1].end[-2]), 6)) for b in dg.branches)
     assert ends(dgs[0]) == ends(dgs[1])
+
+
+def test_branch_starting_on_a_singular_point_stops_singular_on_both_engines():
+    """A pitchfork at the origin: the first bordered matrix is singular on both engines."""
+    from flexkin.continuation import ANMContinuer, ANMOptions
+    from flexkin.continuation.branch import Termination
+
+    def f(u, lam):
+        return [u[0] * lam - u[0] ** 3, u[1]]
+    out = []
+    for mode in ("dense", "sparse"):
+        cont = ANMContinuer(Problem(f, 2, jacobian=mode), [0.0, 0.0], 0.0,
+                            options=ANMOptions(max_steps=5), tangent=[0.0, 0.0, 1.0])
+        cont.run()
+        out.append((cont.state.termination, cont.state.message.split(" (rcond")[0]))
+    assert out[0] == out[1] and out[0][0] is Termination.SINGULAR
+
+
+# --- the sparse point analysis --------------------------------------------------------
+
+def test_sparse_analysis_at_the_beam_buckling_point():
+    """At (theta = 0, P_cr) (P_cr from the generalised eigenproblem S v = P l v, scipy's
+    eigh here) the kernel of [R_u R_P] is spanned by e_P and the buckling mode: the sparse
+    analysis (N >= 200) against the dense SVD, and against that mode."""
+    import scipy.linalg
+    from flexkin.continuation.bifurcation import analyze_point, jacobian_scale
+    N = 240
+    l = 1.0 / N
+    k = np.full(N, 1.0 / l)
+    k[0] = 2.0 / l
+    D = np.eye(N) - np.eye(N, k=-1)
+    w, V = scipy.linalg.eigh(D.T @ np.diag(k) @ D, subset_by_index=[0, 0])
+    P_cr = float(w[0]) / l
+    p = Beam(N).problem()
+    assert p.sparse
+    U = np.append(np.zeros(N), P_cr)
+    scale = jacobian_scale(p, U)
+    assert abs(scale / jacobian_scale(p.with_jacobian("dense"), U) - 1) < 1e-2
+    a = analyze_point(p, U, scale=scale)
+    d = analyze_point(p.with_jacobian("dense"), U, scale=scale)
+    assert a.kind == d.kind == "simple bifurcation" and a.rank == d.rank == N - 1
+    assert a.ru_singular and d.ru_singular
+    for A, B in ((a.kernel, d.kernel), (a.left_kernel, d.left_kernel)):
+        assert np.abs(A @ A.T - B @ B.T).max() < 1e-8
+    mode = np.append(V[:, 0], 0.0)
+    mode /= np.linalg.norm(mode)
+    assert np.linalg.norm(a.kernel.T @ mode) > 1 - 1e-10  # the mode is in the kernel
+    assert abs(a.singular_values[-1]) < 1e-10 * scale
+    np.testing.assert_allclose(a.singular_values[1:-1], d.singular_values[-6:-1], rtol=1e-6)
+
+
+def test_sparse_analysis_at_a_bratu_fold():
+    from flexkin.continuation.bifurcation import analyze_point, jacobian_scale
+    n = 300
+    p = Problem(lambda u, lam: np.diff(np.pad(u, 1), 2) + lam * np.exp(u) / (n + 1) ** 2, n)
+    assert p.sparse
+    b = continue_branch(p, np.zeros(n), 0.0, lam_range=(0.0, 4.0), box=(np.full(n, -1.0),
+                        np.full(n, 2.0)), max_steps=40)
+    (fold,) = b.folds
+    a = analyze_point(p, fold.U, scale=jacobian_scale(p, fold.U))
+    d = analyze_point(p.with_jacobian("dense"), fold.U, scale=jacobian_scale(p, fold.U))
+    assert a.kind == d.kind == "fold" and a.rank == d.rank == n
+    assert abs(abs(float(a.kernel[:, 0] @ d.kernel[:, 0])) - 1) < 1e-10
+
+
+# --- the 1-D Bratu problem at n = 10,000 ---------------------------------------------------
+
+def _bratu_fold_extended(n):
+    """The fold of the h^2-scaled 1-D Bratu problem by Newton on the extended system
+    ``[R(u, lam); R_u v; l^T v - 1]`` (derivatives written out by hand, sparse solves),
+    from the continuum's fold (theta = 4.798714560, u = -2 log(cosh((x - 1/2) theta / 2) /
+    cosh(theta / 4))) as the start: independent of the continuation engine."""
+    h = 1.0 / (n + 1)
+    x = h * np.arange(1, n + 1)
+    th = 4.798714560
+    u = -2.0 * np.log(np.cosh((x - 0.5) * th / 2) / np.cosh(th / 4))
+    v = np.sin(np.pi * x)
+    lam = 3.5138
+    l = np.full(n, 1.0 / n)
+    v /= l @ v
+    D2 = sp.diags([np.ones(n - 1), -2.0 * np.ones(n), np.ones(n - 1)], [-1, 0, 1], format="csr")
+    for _ in range(30):
+        e = np.exp(u)
+        R = D2 @ u + h * h * lam * e
+        Ru = D2 + sp.diags(h * h * lam * e)
+        F = np.concatenate([R, Ru @ v, [l @ v - 1.0]])
+        if np.max(np.abs(F)) < 1e-13:
+            break
+        Jx = sp.bmat([[Ru, None, sp.csr_matrix((h * h * e)[:, None])],
+                      [sp.diags(h * h * lam * e * v), Ru, sp.csr_matrix((h * h * e * v)[:, None])],
+                      [None, sp.csr_matrix(l[None, :]), None]], format="csc")
+        d = spla.spsolve(Jx, -F)
+        u, v, lam = u + d[:n], v + d[n:2 * n], lam + d[-1]
+    assert np.max(np.abs(F)) < 1e-12
+    return lam, u
+
+
+def test_bratu_10000_through_its_fold_on_the_sparse_engine():
+    n = 10000
+    h = 1.0 / (n + 1)
+    p = Problem(lambda u, lam: np.diff(np.pad(u, 1), 2) + (h * h) * lam * np.exp(u), n)
+    assert p.sparse
+    b = continue_branch(p, np.zeros(n), 0.0, lam_range=(0.0, 4.0),
+                        box=(np.full(n, -1.0), np.full(n, 2.0)), max_steps=60)
+    (fold,) = b.folds
+    lam_x, u_x = _bratu_fold_extended(n)
+    assert abs(fold.lam - lam_x) < 1e-10
+    assert np.max(np.abs(fold.U[:n] - u_x)) < 1e-6
+    # and the continuum's fold 3.513830719125161 within 10 h^2 (the scheme is second order)
+    assert abs(lam_x - 3.513830719125161) < 10 * h * h
