@@ -7,8 +7,8 @@ Problems:
   (tridiagonal ``R_u``, a dense ``R_lam`` column), traced from ``(u, lam) = (0, 0)``
   up to and through its fold, ``--steps`` steps (default 30);
 * the beam (``flexkin.models.Beam(N)``, energy form, tridiagonal), on its positive
-  post-buckled branch from ``P = 1.1 P_E`` (Newton from the elastica's shape),
-  ``--steps`` steps.
+  post-buckled branch from ``P = 1.1 P_E`` (Newton from the elastica's shape) towards
+  ``10 P_E``, ``--steps`` steps of at most ``0.1 sqrt(N)``.
 
 Each case is run on the dense engine (``Problem(..., jacobian="dense")``, where
 ``n <= --dense-max``) and the sparse one, monitoring on (``bifurcations="record"``:
@@ -47,7 +47,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _docblock import write_block  # noqa: E402
 
 from flexkin.continuation import ANMContinuer, ANMOptions, Problem, solve  # noqa: E402
-from flexkin.continuation._sparse import bordered_pattern  # noqa: E402
+from flexkin.continuation._sparse import (BORDER_SCALE, DIAG_PIVOT_THRESH,  # noqa: E402
+                                          bordered_pattern)
 from flexkin.models import Beam  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -65,7 +66,10 @@ def bratu(n: int, jacobian: str) -> Problem:
 
 def bratu_case(n, jacobian):
     p = bratu(n, jacobian)
-    return p, np.zeros(n), 0.0, 1, (0.0, 4.0)
+    # steps of at most 0.1 sqrt(n) (|U| at the fold is about 0.8 sqrt(n): some 10 steps to
+    # the fold at every n), the upper branch cut at max u = 4 (before exp(u) blows up)
+    return p, np.zeros(n), 0.0, 1, (0.0, 4.0), dict(
+        max_step=0.1 * np.sqrt(n), box=(np.full(n, -1.0), np.full(n, 4.0)))
 
 
 def beam_case(N, jacobian):
@@ -75,14 +79,14 @@ def beam_case(N, jacobian):
     alpha = float(b.elastica(P0)["alpha"])
     mode = np.sin(np.pi * (np.arange(N) + 0.5) / (2 * N))
     u0 = solve(p, P0, alpha * mode)
-    return p, u0, P0, 1, (0.0, 10.0 * b.euler_load())
+    return p, u0, P0, 1, (0.0, 10.0 * b.euler_load()), dict(max_step=0.1 * np.sqrt(N))
 
 
 def run(case, steps: int, monitoring: bool):
     """CPU time of ``steps`` steps (after the continuer's construction) and the count."""
-    p, u0, lam0, direction, lam_range = case
+    p, u0, lam0, direction, lam_range, extra = case
     opts = ANMOptions(lam_range=lam_range, max_steps=steps,
-                      bifurcations="record" if monitoring else "off")
+                      bifurcations="record" if monitoring else "off", **extra)
     cont = ANMContinuer(p, u0, lam0, direction, opts)
     if cont.state.tangent[-1] * direction < 0:
         cont = ANMContinuer(p, u0, lam0, -direction, opts)
@@ -154,25 +158,33 @@ def table(kind, sizes, rows, label) -> str:
     return "\n".join(out) + "\n\n" + fit
 
 
+#: SuperLU column orderings compared (``MMD_ATA`` is left out: on the bordered matrix,
+#: whose last row and column are dense, ``A^T A`` is dense and its fill O(n^2): 4e6 at
+#: n = 2000).
+ORDERINGS = ("COLAMD", "MMD_AT_PLUS_A", "NATURAL")
+
+
 def orderings(n: int, repeats: int = 5) -> str:
     """Fill and factorisation time of the bordered Bratu matrix per SuperLU ordering."""
     p = bratu(n, "sparse")
     U = np.append(0.5 * np.sin(np.linspace(0, np.pi, n)), 3.0)
     _, data = p.tape.jacobian_sparse(U)
-    t = np.zeros(n + 1)
-    t[-1] = 1.0
-    t[: n] = 1e-3
+    # the bordered matrix as the engine factorises it: a tangent with all components
+    # nonzero, the border row scaled (continuation._sparse.BorderedLU)
+    t = np.append(np.sin(np.linspace(0, np.pi, n + 2)[1:-1]), 0.3)
     t /= np.linalg.norm(t)
-    B = bordered_pattern(p).matrix(data, t)
+    sigma = 2.0 ** round(np.log2(BORDER_SCALE * np.max(np.abs(data)) / np.max(np.abs(t))))
+    B = bordered_pattern(p).matrix(data, sigma * t)
+    B_full = bordered_pattern(p).matrix(data, t)
     out = [f"| permc_spec (n = {n}) | nnz(L) + nnz(U) | factorisation [ms] | ratio to COLAMD |",
            "|---|---|---|---|"]
     base = None
     res = []
-    for spec in ("COLAMD", "MMD_AT_PLUS_A", "MMD_ATA", "NATURAL"):
+    for spec in ORDERINGS:
         best = np.inf
         for _ in range(repeats):
             t0 = time.process_time()
-            lu = spla.splu(B, permc_spec=spec, diag_pivot_thresh=0.1)
+            lu = spla.splu(B, permc_spec=spec, diag_pivot_thresh=DIAG_PIVOT_THRESH)
             best = min(best, time.process_time() - t0)
         fill = lu.L.nnz + lu.U.nnz
         res.append((spec, fill, best))
@@ -180,6 +192,11 @@ def orderings(n: int, repeats: int = 5) -> str:
             base = best
     for spec, fill, best in res:
         out.append(f"| {spec} | {fill} | {1e3 * best:.2f} | {best / base:.2f} |")
+    t0 = time.process_time()
+    lu = spla.splu(B_full, permc_spec="COLAMD", diag_pivot_thresh=DIAG_PIVOT_THRESH)
+    t_full = time.process_time() - t0
+    out.append(f"| COLAMD, border row not scaled | {lu.L.nnz + lu.U.nnz} | {1e3 * t_full:.2f} | "
+               f"{t_full / base:.2f} |")
     return "\n".join(out)
 
 
@@ -190,6 +207,7 @@ def main(argv=None):
     ap.add_argument("--bratu", default="100,200,500,1000,2000,5000,10000")
     ap.add_argument("--beam", default="100,200,500,1000,2000")
     ap.add_argument("--dense-max", type=int, default=500)
+    ap.add_argument("--orderings-n", type=int, default=2000)
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args(argv)
     bratu_sizes = [int(s) for s in args.bratu.split(",") if s]
@@ -212,12 +230,15 @@ def main(argv=None):
         f"CPU time of `ANMContinuer.step` over up to {args.steps} steps, best of "
         f"{args.rounds} runs after a warm-up.",
         "**1-D Bratu**, from (0, 0) through the fold (`np.diff(np.pad(u, 1), 2) + h**2 * "
-        "lam * np.exp(u)`):",
+        "lam * np.exp(u)`), steps of at most 0.1 sqrt(n), cut at max u = 4:",
         table("bratu", bratu_sizes, rows_b, "n"),
-        "**Beam** (`Beam(N)`, energy form), post-buckled branch from 1.1 P_E:",
+        "**Beam** (`Beam(N)`, energy form), post-buckled branch from 1.1 P_E, steps of at most "
+        "0.1 sqrt(N):",
         table("beam", beam_sizes, rows_m, "N"),
-        "**SuperLU column ordering** on the bordered Bratu matrix (`diag_pivot_thresh=0.1`):",
-        orderings(max(bratu_sizes)),
+        "**SuperLU column ordering** on the bordered Bratu matrix (`diag_pivot_thresh=0.1`, "
+        "border row scaled as in `continuation._sparse.BorderedLU`; the last row: without "
+        "the scaling):",
+        orderings(args.orderings_n),
     ])
     print(text)
     if not args.no_write:

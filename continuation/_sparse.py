@@ -75,11 +75,12 @@ def factorize(A):
     return lu, rc
 
 
-def lu_sign_logdet(lu) -> tuple[int, float]:
+def lu_sign_logdet(lu, diag=None) -> tuple[int, float]:
     """Sign of ``det A`` and ``sum_i log(|U_ii| + 1e-300)`` from SuperLU factors
     ``Pr A Pc = L U`` (``L`` unit lower): the parities of both permutations and the
-    signs of ``diag(U)``, O(n). The sign is 0 if a pivot vanishes."""
-    d = lu.U.diagonal()
+    signs of ``diag(U)`` (``diag``, if already extracted), O(n). The sign is 0 if a
+    pivot vanishes."""
+    d = lu.U.diagonal() if diag is None else diag
     if np.any(d == 0.0):
         sign = 0
     else:
@@ -114,7 +115,8 @@ class BorderedLU:
         self.sigma = sigma
         m = lu.shape[0]
         self.m = m
-        d = np.abs(lu.U.diagonal())
+        self.diag = lu.U.diagonal()  # (lu.U builds a matrix: once)
+        d = np.abs(self.diag)
         pos = int(lu.perm_r[m - 1])  # where the border row was pivoted
         self.border_pos = pos
         d_unscaled = d.copy()
@@ -131,7 +133,7 @@ class BorderedLU:
     def sign_logdet(self) -> tuple[int, float]:
         """Sign of ``det [J; t^T]`` and ``sum log(|U_ii| + 1e-300)`` of its (unscaled)
         factors: O(n) from the factors."""
-        sign, g = lu_sign_logdet(self.lu)
+        sign, g = lu_sign_logdet(self.lu, self.diag)
         return sign, g - math.log(self.sigma)
 
 

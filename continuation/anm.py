@@ -84,6 +84,8 @@ EXIT_SAMPLES_PER_ORDER = 4
 #: ...with at most this many bisection steps, down to this relative bracket width.
 EXIT_BISECTIONS = 200
 EXIT_RTOL = 1e-15
+#: More window and box bounds than this are screened per step by one numpy test.
+VECTOR_BOUNDS = 16
 #: Steps taken before a segment may close the branch on its start point.
 CLOSURE_AFTER_STEPS = 2
 #: Relative and absolute slack by which a return to the start point may lie beyond a
@@ -420,6 +422,9 @@ class ANMContinuer:
             raise InputError(f"`box` bounds must have n = {problem.n} entries, got {len(opts.box[0])}")
         self._box = None if opts.box is None else (np.asarray(opts.box[0]), np.asarray(opts.box[1]))
         self._bounds = self._exit_bounds()
+        self._bounds_arrays = (np.array([bd[0] for bd in self._bounds], dtype=np.int64),
+                               np.array([bd[1] for bd in self._bounds], dtype=float),
+                               np.array([bd[2] for bd in self._bounds], dtype=float))
         self._periodic = bool(np.any(problem.periods > 0))
         self.bifurcations: list[SpecialPoint] = []
         self.detectors: list[Detector] = default_detectors(self)
@@ -474,7 +479,12 @@ class ANMContinuer:
         # the start cannot be reached in this step (no sampling needed; the same answer)
         reach = self._reach(seg.coeffs, a_max)
         start = seg.coeffs[0]
-        bounds = [bd for bd in bounds if (bd[1] - start[bd[0]]) * bd[2] <= reach[bd[0]]]
+        if len(bounds) > VECTOR_BOUNDS:  # (a box on a large state: one numpy test)
+            comp, val, side = self._bounds_arrays
+            near = np.flatnonzero((val - start[comp]) * side <= reach[comp])
+            bounds = [bounds[i] for i in near]
+        else:
+            bounds = [bd for bd in bounds if (bd[1] - start[bd[0]]) * bd[2] <= reach[bd[0]]]
         if not bounds:
             return None
         a = np.linspace(0.0, a_max, EXIT_SAMPLES_PER_ORDER * seg.order + 1)

@@ -233,7 +233,8 @@ class Problem:
         return self.state_names + (self.lam_name,)
 
     def __repr__(self):
-        return f"Problem({self.name!r}, n={self.n}, lam={self.lam_name!r}, nodes={self.tape.n_nodes})"
+        nodes = getattr(self.tape, "n_nodes", "?")
+        return f"Problem({self.name!r}, n={self.n}, lam={self.lam_name!r}, nodes={nodes})"
 
     # --- evaluation ---------------------------------------------------------------
     def _U(self, u, lam):

@@ -389,3 +389,48 @@ def test_bratu_10000_through_its_fold_on_the_sparse_engine():
     assert np.max(np.abs(fold.U[:n] - u_x)) < 1e-6
     # and the continuum's fold 3.513830719125161 within 10 h^2 (the scheme is second order)
     assert abs(lam_x - 3.513830719125161) < 10 * h * h
+
+
+class _ProtocolTape:
+    """A tape exposing only the protocol of the sparse engine (continuation._sparse):
+    the engine must run on it (as on the array-level tape)."""
+
+    def __init__(self, tape):
+        self._t = tape
+        self.n_in, self.n_out = tape.n_in, tape.n_out
+
+    def jac_pattern(self):
+        return self._t.jac_pattern()
+
+    def values(self, x):
+        return self._t.values(x)
+
+    def jacobian_sparse(self, x):
+        return self._t.jacobian_sparse(x)
+
+    def series(self, coeffs):
+        return self._t.series(coeffs)
+
+    def sweep(self, K):
+        return self._t.sweep(K)
+
+
+def test_sparse_engine_uses_only_the_tape_protocol():
+    n = 30
+    ref = bratu_problem(n, "dense")
+    p = Problem(bratu(n), n, jacobian="sparse", _tape=_ProtocolTape(ref.tape))
+    kw = dict(lam_range=(0.5, 4.0), max_steps=300)
+    bd = continue_branch(ref, np.zeros(n), 0.5, **kw)
+    bp = continue_branch(p, np.zeros(n), 0.5, **kw)
+    assert bd.termination == bp.termination
+    assert abs(bd.folds[0].lam - bp.folds[0].lam) <= 1e-10
+
+
+def test_with_jacobian_and_sweep_validate():
+    p = bratu_problem(20, "auto")
+    with pytest.raises(InputError, match="`jacobian` must be one of"):
+        p.with_jacobian("fast")
+    q = p.with_jacobian("sparse")
+    assert q.sparse and not p.sparse and q.tape is p.tape
+    with pytest.raises(InputError, match="`order` must be an integer >= 1"):
+        p.tape.sweep(0)
