@@ -320,9 +320,9 @@ class _SparseWorkspace(_Workspace):
     def row_norms_logsum(self) -> float:
         """``sum_i log max(|row_i|, 1e-300)`` of the bordered matrix of the last series."""
         ptr = self.pattern.J_indptr
-        sq = np.add.reduceat(self.data * self.data, ptr[:-1]) if self.data.size else \
-            np.zeros(self.m - 1)
-        sq = np.where(np.diff(ptr) > 0, sq, 0.0)
+        n = self.m - 1
+        sq = np.bincount(np.repeat(np.arange(n), np.diff(ptr)), weights=self.data * self.data,
+                         minlength=n)
         rows = np.sqrt(np.append(sq, float(np.dot(self.border, self.border))))
         return float(np.sum(np.log(np.maximum(rows, 1e-300))))
 
@@ -466,6 +466,9 @@ class _SparseWorkspace(_Workspace):
 #: Pseudo-random bordering rows tried by :func:`null_vector` after ``e_lam`` (fixed seed).
 NULL_VECTOR_TRIES = 3
 NULL_VECTOR_SEED = 20261215
+#: ...until a bordered matrix has an rcond (smallest pivot over largest entry) of at
+#: least this; else the best conditioned one tried is used.
+NULL_VECTOR_RCOND = 1e-8
 
 
 def null_vector(problem, U) -> np.ndarray:
@@ -473,8 +476,9 @@ def null_vector(problem, U) -> np.ndarray:
 
     Solves ``[J; c^T] t = e_(n+1)`` (then ``J t = 0``) with ``c = e_lam`` (the
     bordered matrix is then ``R_u`` bordered: regular away from folds) or, where
-    that matrix is singular, a fixed pseudo-random unit ``c`` (regular unless
-    ``c`` is orthogonal to the null vector or ``J`` loses rank). Not oriented.
+    that matrix is ill-conditioned (a fold), fixed pseudo-random unit ``c``
+    (regular unless ``c`` is orthogonal to the null vector or ``J`` loses rank), the
+    best conditioned of them; one step of iterative refinement. Not oriented.
 
     Raises
     ------
@@ -492,6 +496,7 @@ def null_vector(problem, U) -> np.ndarray:
     e[-1] = 1.0
     rng = np.random.default_rng(NULL_VECTOR_SEED)
     c = e.copy()
+    best = None
     for attempt in range(NULL_VECTOR_TRIES + 1):
         if attempt:
             c = rng.standard_normal(m)
@@ -499,11 +504,18 @@ def null_vector(problem, U) -> np.ndarray:
         lu, rc = factor_bordered(bp, data, c)
         if lu is None or rc < RCOND_SINGULAR:
             continue
+        if best is None or rc > best[1]:
+            best = (lu, rc, c)
+        if rc >= NULL_VECTOR_RCOND:
+            break
+    if best is not None:
+        lu, rc, c = best
         x = lu.solve(e)
+        J = bp.jacobian(data)
+        x -= lu.solve(np.append(J @ x, c @ x - 1.0))  # one step of iterative refinement
         nrm = float(np.linalg.norm(x))
-        if not (np.isfinite(nrm) and nrm > 0):
-            continue
-        return x / nrm
+        if np.isfinite(nrm) and nrm > 0:
+            return x / nrm
     res = float(np.max(np.abs(r))) if r.size else 0.0
     raise SingularJacobianError("null vector of the Jacobian", res, 0, 0.0,
                                 reason="stopped: every bordered matrix [J; c^T] is singular "
