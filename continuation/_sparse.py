@@ -21,18 +21,28 @@ it runs on any tape kind implementing them (the scalar
 ``n_in, n_out``, ``jac_pattern() -> (indptr, indices)`` (CSR of ``d out / d
 in``, sorted columns, cached), ``values(x)``, ``jacobian_sparse(x) -> (r,
 data)``, ``series(coeffs)`` and ``sweep(K)`` with ``begin(U0) -> (r, data)``,
-``rhs(k) -> w``, ``set_input(k, Uk)``, ``domain_error(status)``. A
-:class:`~continuation.errors.TaylorDomainError` raised by them may carry the
-failing node as attribute ``node`` (then reported as the status, as the dense
-kernels do); no further method is needed.
+``rhs(k) -> w``, ``set_input(k, Uk)`` (the protocol of issue 10). The workspace
+expects ``begin`` and ``rhs`` to *raise*
+:class:`~continuation.errors.TaylorDomainError` on a domain error (it never
+calls ``sweep.domain_error``); the error may carry the failing node as
+attribute ``node`` (then reported as the status ``>= 0``, as the dense kernels
+do; else the status is 0 and :meth:`_SparseWorkspace.domain_error` returns
+the error itself). ``begin`` must also report a value or gradient that is not
+finite (the scalar tape's does, as the dense ``anm_series``). No further
+method is needed; the workspace caches its :class:`BorderedPattern` in the
+tape's ``__dict__`` when it has one.
 
-Column ordering
----------------
+Column ordering and the border row
+----------------------------------
 ``permc_spec`` of SuperLU: :data:`PERMC_SPEC` (``"COLAMD"``), measured against
-``"MMD_AT_PLUS_A"`` on the banded Bratu problem in ``bench/bench_sparse.py``
-(``--orderings``). The diagonal pivot threshold :data:`DIAG_PIVOT_THRESH` keeps
-the dense border row from being chosen as an early pivot (it would fill the
-factors); partial pivoting takes over where the diagonal entry is too small.
+``"MMD_AT_PLUS_A"`` and ``"NATURAL"`` on the bordered Bratu matrix in
+``bench/bench_sparse.py`` (n = 10,000: the same fill, MMD_AT_PLUS_A 13 times
+slower, NATURAL 0.8 times COLAMD's time on that naturally ordered band; COLAMD
+kept as the general choice). ``MMD_ATA`` is unusable here: the dense border
+row makes ``A^T A`` dense. The border row enters the factorisation scaled
+(:class:`BorderedLU`): at full size partial pivoting picks it early and the
+factors fill (27 million entries instead of 60,000 at n = 10,000, 290 times
+the time, same bench).
 """
 
 from __future__ import annotations
