@@ -226,7 +226,8 @@ def main(argv=None):
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
         f"{platform.python_version()}; load average {load[0]:.1f} at the start, {load2[0]:.1f} at "
         f"the end (shared machine: compare ratios within one run). Command: `python "
-        f"bench/bench_sparse.py --rounds {args.rounds} --steps {args.steps}`. Time per step = "
+        f"bench/bench_sparse.py --rounds {args.rounds} --steps {args.steps} --dense-max "
+        f"{args.dense_max} --orderings-n {args.orderings_n}`. Time per step = "
         f"CPU time of `ANMContinuer.step` over up to {args.steps} steps, best of "
         f"{args.rounds} runs after a warm-up.",
         "**1-D Bratu**, from (0, 0) through the fold (`np.diff(np.pad(u, 1), 2) + h**2 * "

@@ -36,9 +36,9 @@ Column ordering and the border row
 ----------------------------------
 ``permc_spec`` of SuperLU: :data:`PERMC_SPEC` (``"COLAMD"``), measured against
 ``"MMD_AT_PLUS_A"`` and ``"NATURAL"`` on the bordered Bratu matrix in
-``bench/bench_sparse.py`` (n = 10,000: the same fill, MMD_AT_PLUS_A 13 times
-slower, NATURAL 0.8 times COLAMD's time on that naturally ordered band; COLAMD
-kept as the general choice). ``MMD_ATA`` is unusable here: the dense border
+``bench/bench_sparse.py`` (n = 10,000: the same fill, MMD_AT_PLUS_A 13 to 15
+times slower, NATURAL 0.6 to 0.8 times COLAMD's time on that naturally ordered
+band, in two runs; COLAMD kept as the general choice). ``MMD_ATA`` is unusable here: the dense border
 row makes ``A^T A`` dense. The border row enters the factorisation scaled
 (:class:`BorderedLU`): at full size partial pivoting picks it early and the
 factors fill (27 million entries instead of 60,000 at n = 10,000, 290 times
