@@ -73,14 +73,40 @@ class _Builder:
         self.labels: list[tuple[int, str]] = []  # (start row of a node, composite label)
         self.consts: dict[float, int] = {}
         self.pairs: dict[tuple, tuple] = {}
+        self.pending = ([], [], [], [], [])  # rows of one element, not yet in a chunk
+
+    def scalar(self, op, a, b=0, c=0, p=0.0) -> int:
+        """Append one row (the fast path of scalar code: ``u[i]`` in a loop)."""
+        r = self.n_rows
+        ops, ia, ib, ic, pc = self.pending
+        ops.append(op)
+        ia.append(a)
+        ib.append(b)
+        ic.append(c)
+        pc.append(p)
+        self._node(r, op)
+        self.n_rows += 1
+        return r
+
+    def flush(self):
+        if self.pending[0]:
+            ops, ia, ib, ic, pc = self.pending
+            self.chunks.append((np.asarray(ops, _I64), np.asarray(ia, _I64),
+                                np.asarray(ib, _I64), np.asarray(ic, _I64),
+                                np.asarray(pc, dtype=float)))
+            self.pending = ([], [], [], [], [])
 
     def block(self, op, ia, ib=None, ic=None, pc=0.0):
         """Append ``size`` rows of opcode ``op`` (arrays of argument rows); first row."""
+        # copies: the argument arrays may be views of a tracer's rows, which slice
+        # assignment changes later
+        self.flush()
+        ia = np.array(ia, dtype=_I64)
         m = ia.shape[0]
         start = self.n_rows
         ops = np.full(m, op, dtype=_I64)
-        ib = np.zeros(m, _I64) if ib is None else ib
-        ic = np.zeros(m, _I64) if ic is None else ic
+        ib = np.zeros(m, _I64) if ib is None else np.array(ib, dtype=_I64)
+        ic = np.zeros(m, _I64) if ic is None else np.array(ic, dtype=_I64)
         pc = np.broadcast_to(np.asarray(pc, dtype=float), (m,))
         self.chunks.append((ops, ia, ib, ic, pc))
         self._node(start, op)
@@ -89,11 +115,13 @@ class _Builder:
 
     def linear(self, counts, lidx, lval):
         """Append ``len(counts)`` linear rows; row r takes ``counts[r]`` entries."""
+        self.flush()
         m = counts.shape[0]
         start = self.n_rows
         z = np.zeros(m, _I64)
         self.chunks.append((np.full(m, AK.LINEAR, _I64), z, z, z, np.zeros(m)))
-        self.lin.append((start, counts.astype(_I64), lidx.astype(_I64), lval.astype(float)))
+        self.lin.append((start, np.array(counts, dtype=_I64), np.array(lidx, dtype=_I64),
+                         np.array(lval, dtype=float)))
         self._node(start, AK.LINEAR)
         self.n_rows += m
         return start
@@ -107,7 +135,7 @@ class _Builder:
         value = float(value)
         j = self.consts.get(value)
         if j is None:
-            j = self.block(K.CONST, np.zeros(1, _I64), pc=value)
+            j = self.scalar(K.CONST, 0, p=value)
             self.consts[value] = j
         return j
 
@@ -190,6 +218,8 @@ class ArrayTracer(SeriesOps):
         return ArrayTracer(self._b, np.asarray(rows, dtype=_I64))
 
     def __getitem__(self, key):
+        if type(key) is int:  # the fast path of scalar code
+            return ArrayTracer(self._b, np.asarray(self.rows[key]))
         if isinstance(key, ArrayTracer) or (isinstance(key, tuple) and any(
                 isinstance(k, ArrayTracer) for k in key)):
             raise InputTypeError("a traced value cannot be used as an index: " + _BRANCHING)
@@ -288,6 +318,8 @@ class ArrayTracer(SeriesOps):
             b.label = None
 
     def _coerce(self, other):
+        if type(other) is float or type(other) is int:
+            return None
         if isinstance(other, ArrayTracer):
             self._check(other)
             return other
@@ -303,6 +335,8 @@ class ArrayTracer(SeriesOps):
 
     def _unary(self, op, p=0.0):
         rows = self.rows
+        if rows.ndim == 0 and isinstance(p, float):
+            return ArrayTracer(self._b, np.array(self._b.scalar(op, int(rows), p=p)))
         shape = rows.shape
         if not np.isscalar(p):
             p = np.asarray(p, dtype=float)
@@ -325,6 +359,9 @@ class ArrayTracer(SeriesOps):
 
     def _binary(self, op, other):
         self._check(other)
+        if self.rows.ndim == 0 and other.rows.ndim == 0:
+            return ArrayTracer(self._b, np.array(self._b.scalar(op, int(self.rows),
+                                                                int(other.rows))))
         shape, (a, b) = self._broadcast(other)
         start = self._b.block(op, a, b)
         return ArrayTracer(self._b, np.arange(start, start + a.size, dtype=_I64).reshape(shape))
@@ -386,6 +423,8 @@ class ArrayTracer(SeriesOps):
 
     def _op(kind, base):  # noqa: N805 - a class-body helper
         def method(self, other):
+            if type(other) is float or type(other) is ArrayTracer:
+                return base(self, other)
             if _is_const_array(other) and other.ndim > 0:
                 return self._with_array(other, kind)
             if isinstance(other, (list, tuple)):
@@ -1308,6 +1347,7 @@ def _output_rows(b, y) -> np.ndarray:
 
 
 def _finish(b: _Builder, n_in: int, out_rows) -> ArrayTape:
+    b.flush()
     n = b.n_rows
     ops = np.zeros(n, _I64)
     ia = np.zeros(n, _I64)
