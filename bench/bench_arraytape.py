@@ -17,8 +17,9 @@ skipped where it would take minutes (dense ``A`` beyond n = 300, the dense
 Jacobian beyond n = 3000).
 
 Part 2, ``step``: time per ANM step of the Bratu branch from (0, 0) through its
-fold, ``loop`` and ``diff`` styles, on each tape kind the engine accepts
-(``Problem(..., tape=...)``); see ``--part``.
+fold (the first ``STEPS = 5`` steps, the fold among them), ``loop`` and ``diff``
+styles, on each tape kind and engine ``Problem(..., tape=..., jacobian=...)``
+accepts; see ``--part``.
 
 Run from the repository root::
 
@@ -117,8 +118,70 @@ def part_tape(ns, rounds):
     return rows
 
 
+def _engines():
+    """The engine options ``Problem`` accepts here: ``jacobian="dense"/"sparse"`` when
+    the sparse engine is present, else the one dense engine."""
+    import inspect
+
+    from flexkin.continuation import Problem
+    if "jacobian" in inspect.signature(Problem).parameters:
+        return {"dense": {"jacobian": "dense"}, "sparse": {"jacobian": "sparse"}}
+    return {"dense": {}}
+
+
+#: Steps of the timed branch: the fold is passed in the third or fourth step;
+#: beyond it the branch runs to large u, where corrections of the loop style fail first
+#: (n = 100: step 7), the rounding of its residual being different.
+STEPS = 5
+
+
 def part_step(args):
-    raise SystemExit("part 2 needs Problem(..., tape=...)")
+    """Time per ANM step of the Bratu branch from (0, 0) through its fold, for the
+    loop and diff styles on each tape kind and engine."""
+    from flexkin.continuation import Problem, continue_branch
+    for engine, opts in _engines().items():  # compile and warm every path once
+        for f in bratu_styles(10).values():
+            for tape in ("array", "scalar"):
+                continue_branch(Problem(f, 10, tape=tape, **opts), np.zeros(10), 0.0,
+                                lam_range=(-1.0, 4.0), max_steps=STEPS)
+    ns = [n for n in (50, 100, 200, 500, 1000, 2000, 5000, 10000) if n <= args.nmax]
+    engines = _engines()
+    print("Part 2: time per ANM step (ms), Bratu from (0, 0) through the fold; trace = "
+          "Problem construction (ms); ratio = this case / (diff style, array tape) at the "
+          "same n and engine")
+    print(f"{'n':>6} {'engine':>7} {'style':>6} {'tape':>7} | {'trace':>9} {'per step':>9} "
+          f"{'steps':>6} {'fold lam':>18} {'ratio':>7}")
+    for n in ns:
+        styles = bratu_styles(n)
+        for engine, opts in engines.items():
+            if engine == "dense" and n > 200:
+                continue  # the dense engine is O(n^3) a step
+            base = None
+            results = []
+            for style in ("diff", "loop"):
+                for tape in ("array", "scalar"):
+                    if tape == "scalar" and engine == "sparse" and n > 2000:
+                        continue
+                    f = styles[style]
+                    best_tr, best_step, steps, fold = np.inf, np.inf, 0, np.nan
+                    for _ in range(args.rounds):
+                        t0 = time.process_time()
+                        p = Problem(f, n, tape=tape, **opts)
+                        t1 = time.process_time()
+                        b = continue_branch(p, np.zeros(n), 0.0, lam_range=(-1.0, 4.0),
+                                            max_steps=STEPS)
+                        t2 = time.process_time()
+                        steps = b.counters.steps
+                        best_tr = min(best_tr, t1 - t0)
+                        best_step = min(best_step, (t2 - t1) / max(steps, 1))
+                        folds = [q.lam for q in b.folds if 1.0 < q.lam < 4.0]
+                        fold = folds[0] if folds else np.nan
+                    if base is None:
+                        base = best_step
+                    results.append((style, tape, best_tr, best_step, steps, fold))
+            for style, tape, tr, st_, steps, fold in results:
+                print(f"{n:>6} {engine:>7} {style:>6} {tape:>7} | {tr * 1e3:9.2f} "
+                      f"{st_ * 1e3:9.3f} {steps:>6} {fold:18.13f} {st_ / base:7.2f}", flush=True)
 
 
 def _fmt(v, unit=1e3):

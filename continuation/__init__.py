@@ -8,6 +8,7 @@ from a start point (branch switching by the algebraic bifurcation equations,
 curves of singular points on an extended system).
 """
 
+from .arraytape import ArrayTape, ArrayTracer, trace_array
 from .anm import ANMContinuer, ANMOptions, ContState, continue_branch, initial_tangent
 from .bifurcation import PointAnalysis, analyze_point, bifurcation_tangents
 from .branch import Branch, Counters, Segment, SpecialPoint, Termination
@@ -23,10 +24,11 @@ from .tape import Tape, Tracer, trace
 from .taylor import Taylor
 
 __all__ = [
-    "ANMContinuer", "ANMOptions", "Branch", "ContState", "ConvergenceError", "Counters",
-    "Diagram", "DiagramBranch", "DiagramPoint", "Dual", "PointAnalysis", "Problem", "Segment",
+    "ANMContinuer", "ANMOptions", "ArrayTape", "ArrayTracer", "Branch", "ContState",
+    "ConvergenceError", "Counters", "Diagram", "DiagramBranch", "DiagramPoint", "Dual", "PointAnalysis", "Problem", "Segment",
     "SingularCurve", "SingularCurveProblem", "SingularJacobianError", "SpecialPoint", "Tape",
     "Taylor", "TaylorDomainError", "Termination", "Tracer", "analyze_point",
     "bifurcation_tangents", "continue_branch", "continue_singular", "explore",
     "explore_singular", "initial_tangent", "kernel_analysis", "solve", "solve_singular", "trace",
+    "trace_array",
 ]

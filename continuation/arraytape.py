@@ -1057,8 +1057,11 @@ class ArrayTape:
         else:
             msg = K.DOMAIN_MESSAGES.get(op, f"{name} is not analytic here")
         if label is not None:
-            return TaylorDomainError(label, K.composite_message(label, name, msg))
-        return TaylorDomainError(name, msg)
+            err = TaylorDomainError(label, K.composite_message(label, name, msg))
+        else:
+            err = TaylorDomainError(name, msg)
+        err.node = row  # the failing row, as the scalar tape reports its node
+        return err
 
     def _inputs(self, x):
         x = np.ascontiguousarray(x, dtype=float)
@@ -1185,8 +1188,17 @@ class ArrayTape:
             pc.append(p)
             return len(ops) - 1
 
+        # rows of composite functions (arcsin, hypot, ...): their nodes keep the label
+        row_label = {}
+        ends = list(self.node_start[1:]) + [n]
+        for start, label in self.labels:
+            j = int(np.searchsorted(self.node_start, start))
+            for r in range(start, int(ends[j])):
+                row_label[r] = label
+        labels = {}
         deferred_partner = {}
         for r in range(n):
+            first = len(ops)
             op = int(self.ops[r])
             if op == AK.LINEAR:
                 acc = None
@@ -1208,9 +1220,15 @@ class ArrayTape:
             else:
                 node[r] = add(op, int(node[self.ia[r]]), int(node[self.ib[r]]),
                               int(node[self.ic[r]]), float(self.pc[r]))
+            label = row_label.get(r)
+            if label is not None:
+                labels.update(dict.fromkeys(range(first, len(ops)), label))
+                if op == K.PARTNER:
+                    labels[int(node[r])] = label
         as_arr = lambda v, t: np.asarray(v, dtype=t)  # noqa: E731
         return Tape(as_arr(ops, _I64), as_arr(ia, _I64), as_arr(ib, _I64), as_arr(ic, _I64),
-                    as_arr(pc, np.float64), self.n_in, node[self.out].astype(_I64))
+                    as_arr(pc, np.float64), self.n_in, node[self.out].astype(_I64),
+                    labels=tuple(sorted(labels.items())))
 
 
 class ArraySweep:

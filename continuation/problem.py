@@ -27,6 +27,10 @@ def _check_positive(name, value):
     return float(value)
 
 
+#: ``Problem(tape=...)`` values.
+TAPE_KINDS = ("auto", "scalar", "array")
+
+
 class ArrayResidual:
     """A user residual called with its state as an array (picklable wrapper).
 
@@ -92,6 +96,15 @@ class Problem:
         Period of each component of ``U = (u, lam)`` (e.g. ``2 pi`` for an
         angle), ``None`` for a non-periodic one. Used to recognise closed
         branches and identical points modulo the periods.
+    tape : {"auto", "scalar", "array"}
+        How the residual is traced. ``"scalar"``: one node per scalar
+        operation (:func:`~continuation.tape.trace`). ``"array"``: one node per
+        numpy operation (:func:`~continuation.arraytape.trace_array`: a product
+        with a constant matrix is one linear node, tracing costs O(n) Python
+        calls for array code); the compiled dense engine then runs the array
+        tape converted to a scalar tape (:meth:`ArrayTape.to_tape`), the same
+        function. ``"auto"`` (default): ``"scalar"``. :attr:`tape_kind` records
+        the choice.
 
     Notes
     -----
@@ -129,7 +142,10 @@ class Problem:
     """
 
     def __init__(self, residual, n, *, lam_name="lam", state_names=None, params=None, name=None,
-                 periods=None, _tape=None):
+                 periods=None, tape="auto", _tape=None):
+        if not isinstance(tape, str) or tape not in TAPE_KINDS:
+            raise InputError(f"`tape` must be one of {', '.join(map(repr, TAPE_KINDS))}, "
+                             f"got {tape!r}")
         if not callable(residual):
             raise InputTypeError(f"`residual` must be callable, got {type(residual).__name__}")
         self.n = _check_int("n", n, 1)
@@ -156,9 +172,9 @@ class Problem:
                 raise InputError(f"`periods[{j}]` must be None or a finite number > 0, got {p!r}")
             per[j] = float(p)
         self.periods = per
+        self.tape_kind = "scalar" if tape == "auto" else tape
         if _tape is None:  # (a ready tape is passed by derived problems that patch constants)
-            func = self.func
-            tape = trace(func, self.n + 1, call=lambda x: func(x[:-1], x[-1]))
+            tape = self._trace(self.tape_kind)
         else:
             tape = _tape
         if tape.n_out != self.n:
@@ -166,6 +182,15 @@ class Problem:
         self.tape: Tape = tape
         self._T = np.zeros((tape.n_nodes, 2))
         self._G = np.zeros((tape.n_nodes, self.n + 1))
+
+    def _trace(self, kind: str):
+        """The residual traced as ``kind`` (``"scalar"`` or ``"array"``)."""
+        func = self.func
+        if kind == "scalar":
+            return trace(func, self.n + 1, call=lambda x: func(x[:-1], x[-1]))
+        from .arraytape import trace_array
+        raw = func.residual  # the user's function, on the array tracer itself
+        return trace_array(raw, self.n + 1, call=lambda x: raw(x[:-1], x[-1])).to_tape()
 
     def wrap(self, dU) -> np.ndarray:
         """Differences of ``U`` reduced to ``(-P/2, P/2]`` on periodic components."""

@@ -91,6 +91,21 @@ def bratu_slices(u, lam):
     return r / H**2 + lam * np.exp(u)
 
 
+def bratu_hstack(u, lam):
+    w = np.hstack([0.0, u, 0.0])
+    return (w[:-2] - 2 * w[1:-1] + w[2:]) / H**2 + lam * np.exp(u)
+
+
+def bratu_row_sum(u, lam):
+    return np.sum(A * u, axis=1) + lam * np.exp(u)
+
+
+def bratu_stack_rows(u, lam):
+    w = np.pad(u, 1)
+    return np.stack([w[:-2], w[1:-1], w[2:]], axis=1) @ np.array([1.0, -2.0, 1.0]) / H**2 \
+        + lam * np.exp(u)
+
+
 def bratu_2d(u, lam):
     U = np.pad(u.reshape(G, G), 1)
     lap = (U[:-2, 1:-1] + U[2:, 1:-1] + U[1:-1, :-2] + U[1:-1, 2:] - 4 * U[1:-1, 1:-1]) / HG**2
@@ -133,7 +148,8 @@ def three_us_residual():
 
 CASES = {f.__name__: (f, N) for f in (
     bratu_loop, bratu_loop_assign, bratu_diff_pad, bratu_dense, bratu_dot, bratu_sparse,
-    bratu_concatenate, bratu_roll_where, bratu_slices, mixture)}
+    bratu_concatenate, bratu_roll_where, bratu_slices, bratu_hstack, bratu_row_sum,
+    bratu_stack_rows, mixture)}
 CASES.update({f.__name__: (f, G * G) for f in (bratu_2d, bratu_2d_matrices, sums_2d)})
 CASES["three_us"] = (three_us_residual(), 6)
 
@@ -385,6 +401,10 @@ def test_domain_errors_name_the_function_as_the_scalar_tape(f, x, operation):
             assert str(got.value) == str(e)
             if method != "series":
                 assert e.operation == operation
+            if method in ("values", "jacobian"):  # the converted tape names it too
+                with pytest.raises(TaylorDomainError) as got:
+                    run(at.to_tape(), method)
+                assert str(got.value) == str(e)
         else:
             run(at, method)  # no error on the array tape either
     assert raised >= 2  # the Jacobian at least (and the sweep's begin)
@@ -491,3 +511,71 @@ def test_protocol_input_validation():
         sw.rhs(4)
     with pytest.raises(InputError):
         at.sweep(-1)
+
+
+# --- Problem(tape=...) -----------------------------------------------------------------------
+NB = 10
+HB = 1.0 / (NB + 1)
+AB = scipy.sparse.diags([1.0, -2.0, 1.0], [-1, 0, 1], shape=(NB, NB), format="csr") / HB**2
+
+
+def bratu_b_diff(u, lam):
+    return np.diff(np.pad(u, 1), 2) / HB**2 + lam * np.exp(u)
+
+
+def bratu_b_sparse_left(u, lam):
+    return AB @ u + lam * np.exp(u)   # scipy.sparse on the left: the array tape only
+
+
+def bratu_b_loop(u, lam):
+    r = []
+    for i in range(NB):
+        left = u[i - 1] if i > 0 else 0.0
+        right = u[i + 1] if i < NB - 1 else 0.0
+        r.append((left - 2.0 * u[i] + right) / HB**2 + lam * np.exp(u[i]))
+    return r
+
+
+def _one_fold(branch):
+    folds = [f for f in branch.folds if 1.0 < f.lam < 4.0]
+    assert len(folds) == 1, [(f.lam, f.info) for f in branch.folds]
+    return folds[0]
+
+
+@pytest.fixture(scope="module")
+def scalar_bratu_fold():
+    from flexkin.continuation import Problem, continue_branch
+    p = Problem(bratu_b_diff, NB, tape="scalar")
+    assert p.tape_kind == "scalar"
+    return _one_fold(continue_branch(p, np.zeros(NB), 0.0, lam_range=(-1.0, 4.0),
+                                     max_steps=200))
+
+
+@pytest.mark.parametrize("f", [bratu_b_diff, bratu_b_loop, bratu_b_sparse_left],
+                         ids=lambda f: f.__name__)
+def test_problem_with_the_array_tape_finds_the_same_fold(f, scalar_bratu_fold):
+    from flexkin.continuation import Problem, continue_branch
+    p = Problem(f, NB, tape="array")
+    assert p.tape_kind == "array"
+    fold = _one_fold(continue_branch(p, np.zeros(NB), 0.0, lam_range=(-1.0, 4.0),
+                                     max_steps=200))
+    assert abs(fold.lam - scalar_bratu_fold.lam) < 1e-10
+    assert np.max(np.abs(fold.U - scalar_bratu_fold.U)) < 1e-7
+    # the value of the fold at n = 10 (an extended-system solve, test_array_residuals)
+    assert abs(fold.lam - 3.4986839365868) < 1e-10
+
+
+def test_explore_runs_on_an_array_tape_problem(scalar_bratu_fold):
+    from flexkin.continuation import Problem, explore
+    d = explore(Problem(bratu_b_diff, NB, tape="array"), np.zeros(NB), 0.0,
+                lam_range=(-1.0, 4.0))
+    folds = [p for b in d.branches for p in b.branch.folds if 1.0 < p.lam < 4.0]
+    assert folds and all(abs(p.lam - scalar_bratu_fold.lam) < 1e-10 for p in folds)
+
+
+def test_problem_tape_option_is_validated():
+    from flexkin.continuation import Problem
+    from flexkin.errors import InputError
+    with pytest.raises(InputError, match="`tape` must be one of"):
+        Problem(bratu_b_diff, NB, tape="fast")
+    assert Problem(bratu_b_diff, NB).tape_kind == "scalar"
