@@ -25,8 +25,9 @@ Run from the repository root::
 
     python bench/bench_arraytape.py [--part tape|step|all] [--nmax N] [--rounds R]
 
-Times are CPU seconds (``time.process_time``, best of ``--rounds``) measured in
-one process; compare the ratios, not the absolute times (a shared machine).
+Times are CPU seconds (``time.process_time``, best of ``--rounds``; one round
+above n = 2000) measured in one process; compare the ratios, not the absolute
+times (a shared machine).
 Nothing here asserts on time.
 """
 
@@ -95,8 +96,7 @@ def part_tape(ns, rounds):
         for style, f in bratu_styles(n).items():
             call = lambda x, f=f: f(x[:-1], x[-1])  # noqa: E731
             t_at, at = _best(lambda: trace_array(f, n + 1, call=call), rounds)
-            scalar_ok = not (style == "dense" and n > 300) and not (style == "loop" and n > 3000)
-            scalar_ok = scalar_ok and n <= 10000
+            scalar_ok = not (style == "dense" and n > 300)
             if scalar_ok:
                 t_st, st = _best(lambda: trace(f, n + 1, call=call), 1 if n > 1000 else rounds)
             rng = np.random.default_rng(0)
@@ -160,11 +160,9 @@ def part_step(args):
             results = []
             for style in ("diff", "loop"):
                 for tape in ("array", "scalar"):
-                    if tape == "scalar" and engine == "sparse" and n > 2000:
-                        continue
                     f = styles[style]
                     best_tr, best_step, steps, fold = np.inf, np.inf, 0, np.nan
-                    for _ in range(args.rounds):
+                    for _ in range(args.rounds if n <= 2000 else 1):
                         t0 = time.process_time()
                         p = Problem(f, n, tape=tape, **opts)
                         t1 = time.process_time()

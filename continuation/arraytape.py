@@ -1237,7 +1237,8 @@ class ArraySweep:
     ``begin(U0)`` evaluates order 0 and the row gradients at ``U0``;
     ``rhs(k)`` the order-``k`` outputs with the inputs' order-``k``
     coefficient zero; ``set_input(k, Uk)`` sets it and updates every row's
-    order-``k`` coefficient by its gradient (no second sweep).
+    order-``k`` coefficient by its gradient (no second sweep; called without
+    ``rhs(k)`` before it, or twice, it sweeps order ``k`` itself first).
     """
 
     def __init__(self, tape: ArrayTape, K_: int):
@@ -1248,13 +1249,14 @@ class ArraySweep:
         self.T = np.zeros((tape.n_rows, self.K + 1))
         self.gval = None
         self._k_set = -1
+        self._base_k = -1  # the order whose column holds the zero-input coefficients
 
     def begin(self, U0):
         """Order 0 and the Jacobian values at ``U0``: ``(r, data)`` as
         :meth:`ArrayTape.jacobian_sparse`; raises :class:`TaylorDomainError`."""
         tape = self.tape
         U0 = tape._inputs(U0)
-        self.T[:] = 0.0
+        self._base_k = -1
         tape._order0(U0, self.T)
         f = AK.first_nonfinite(self.T, tape.n_in, _I64(0))
         if f >= 0:
@@ -1263,6 +1265,9 @@ class ArraySweep:
         if not np.all(np.isfinite(self.gval)):
             raise TaylorDomainError("jacobian", K.OVERFLOW_MESSAGE)
         self._k_set = 0
+        if self.K >= 1:  # order 1 with a zero order-1 input is 0 in every row
+            self.T[:, 1] = 0.0
+            self._base_k = 1
         return self.T[tape.out, 0].copy(), tape._out_data(self.gval)
 
     def _check_k(self, k, need):
@@ -1286,6 +1291,7 @@ class ArraySweep:
         if f >= 0:
             raise tape.domain_error(f, self.T[:, k:k + 1])
         self._k_set = k - 1
+        self._base_k = k
         return self.T[tape.out, k].copy()
 
     def set_input(self, k, Uk):
@@ -1295,9 +1301,13 @@ class ArraySweep:
         Uk = np.ascontiguousarray(Uk, dtype=float)
         if Uk.shape != (tape.n_in,):
             raise InputError(f"`Uk` must have shape ({tape.n_in},), got {Uk.shape}")
+        k = int(k)
+        if self._base_k != k:  # the zero-input coefficients of order k first
+            self.rhs(k)
         gptr, gidx, _, _ = tape._row_pattern()
-        AK.add_gradient_order(self.T, tape.ops, gptr, gidx, self.gval, tape.n_in, int(k), Uk)
-        self._k_set = int(k)
+        AK.add_gradient_order(self.T, tape.ops, gptr, gidx, self.gval, tape.n_in, k, Uk)
+        self._k_set = k
+        self._base_k = -1
 
     def domain_error(self, status) -> TaylorDomainError:
         """The error for a failing row ``status`` (begin and rhs raise it themselves)."""

@@ -545,18 +545,21 @@ def _one_fold(branch):
 @pytest.fixture(scope="module")
 def scalar_bratu_fold():
     from flexkin.continuation import Problem, continue_branch
-    p = Problem(bratu_b_diff, NB, tape="scalar")
+    p = Problem(bratu_b_diff, NB, tape="scalar", jacobian="dense")
     assert p.tape_kind == "scalar"
     return _one_fold(continue_branch(p, np.zeros(NB), 0.0, lam_range=(-1.0, 4.0),
                                      max_steps=200))
 
 
+@pytest.mark.parametrize("jacobian", ["dense", "sparse"])
 @pytest.mark.parametrize("f", [bratu_b_diff, bratu_b_loop, bratu_b_sparse_left],
                          ids=lambda f: f.__name__)
-def test_problem_with_the_array_tape_finds_the_same_fold(f, scalar_bratu_fold):
+def test_problem_with_the_array_tape_finds_the_same_fold(f, jacobian, scalar_bratu_fold):
     from flexkin.continuation import Problem, continue_branch
-    p = Problem(f, NB, tape="array")
-    assert p.tape_kind == "array"
+    p = Problem(f, NB, tape="array", jacobian=jacobian)
+    assert p.tape_kind == "array" and p.sparse == (jacobian == "sparse")
+    # the sparse engine runs the array tape itself, the dense one its scalar conversion
+    assert isinstance(p.tape, ArrayTape) == (jacobian == "sparse")
     fold = _one_fold(continue_branch(p, np.zeros(NB), 0.0, lam_range=(-1.0, 4.0),
                                      max_steps=200))
     assert abs(fold.lam - scalar_bratu_fold.lam) < 1e-10
@@ -565,17 +568,66 @@ def test_problem_with_the_array_tape_finds_the_same_fold(f, scalar_bratu_fold):
     assert abs(fold.lam - 3.4986839365868) < 1e-10
 
 
-def test_explore_runs_on_an_array_tape_problem(scalar_bratu_fold):
+@pytest.mark.parametrize("jacobian", ["dense", "sparse"])
+def test_explore_runs_on_an_array_tape_problem(jacobian, scalar_bratu_fold):
     from flexkin.continuation import Problem, explore
-    d = explore(Problem(bratu_b_diff, NB, tape="array"), np.zeros(NB), 0.0,
+    d = explore(Problem(bratu_b_diff, NB, tape="array", jacobian=jacobian), np.zeros(NB), 0.0,
                 lam_range=(-1.0, 4.0))
     folds = [p for b in d.branches for p in b.branch.folds if 1.0 < p.lam < 4.0]
     assert folds and all(abs(p.lam - scalar_bratu_fold.lam) < 1e-10 for p in folds)
 
 
-def test_problem_tape_option_is_validated():
+def test_problem_tape_option_is_validated_and_auto_follows_the_engine():
     from flexkin.continuation import Problem
     from flexkin.errors import InputError
     with pytest.raises(InputError, match="`tape` must be one of"):
         Problem(bratu_b_diff, NB, tape="fast")
+    # small problems: the scalar tape, as before
     assert Problem(bratu_b_diff, NB).tape_kind == "scalar"
+    assert Problem(bratu_b_diff, NB, jacobian="sparse").tape_kind == "array"
+    n = 250
+    h = 1.0 / (n + 1)
+
+    def big(u, lam):
+        return np.diff(np.pad(u, 1), 2) / h**2 + lam * np.exp(u)
+
+    p = Problem(big, n)
+    assert p.sparse and p.tape_kind == "array" and isinstance(p.tape, ArrayTape)
+    assert Problem(big, n, jacobian="dense").tape_kind == "scalar"
+
+    def with_prod(u, lam):  # np.prod: the scalar tape only
+        return big(u, lam) + 1e-3 * np.prod(u[:2])
+
+    q = Problem(with_prod, n)
+    assert q.tape_kind == "scalar" and q.sparse
+    with pytest.raises(UnsupportedFunctionError, match="np.prod"):
+        Problem(with_prod, n, tape="array")
+    u = np.linspace(0.0, 0.3, n)
+    np.testing.assert_allclose(q.residual(u, 1.0), with_prod(u, 1.0), rtol=1e-13, atol=1e-9)
+    # a dense copy of an array-tape problem runs the converted scalar tape
+    d = p.with_jacobian("dense")
+    assert not d.sparse and not isinstance(d.tape, ArrayTape)
+    np.testing.assert_array_equal(d.residual(u, 1.0), p.residual(u, 1.0))
+
+
+def test_sweep_set_input_without_rhs_or_twice_is_consistent():
+    f = CASES["mixture"][0]
+    at, st_ = _both(f, N)
+    rng = np.random.default_rng(11)
+    C = rng.normal(size=(5, N + 1)) * 0.3
+    C[0] = rng.uniform(-0.5, 0.8, N + 1)
+    sw = at.sweep(4)
+    sw.begin(C[0])
+    sw.set_input(1, rng.normal(size=N + 1))  # a first choice, replaced
+    sw.set_input(1, C[1])
+    sw.set_input(2, C[2])                    # no rhs(2) before
+    sw.rhs(3)
+    sw.set_input(3, C[3] + 1.0)
+    sw.set_input(3, C[3])
+    sw.set_input(4, C[4])
+    assert _rel(sw.T[at.out].T, st_.series(C)) <= 1e-11
+    # a second begin on the same sweep starts afresh
+    sw.begin(C[0] * 0.5)
+    sw.set_input(1, C[1])
+    C2 = np.stack([C[0] * 0.5, C[1]])
+    assert _rel(sw.T[at.out, :2].T, st_.series(C2)) <= 1e-11
