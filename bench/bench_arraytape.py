@@ -17,9 +17,9 @@ skipped where it would take minutes (dense ``A`` beyond n = 300, the dense
 Jacobian beyond n = 3000).
 
 Part 2, ``step``: time per ANM step of the Bratu branch from (0, 0) through its
-fold (the first ``STEPS = 5`` steps, the fold among them), ``loop`` and ``diff``
-styles, on each tape kind and engine ``Problem(..., tape=..., jacobian=...)``
-accepts; see ``--part``.
+fold (stopped one step after it; ``tol = residual_tol = 1e-14 / h**2``),
+``loop`` and ``diff`` styles, on each tape kind and engine
+``Problem(..., tape=..., jacobian=...)`` accepts; see ``--part``.
 
 Run from the repository root::
 
@@ -129,10 +129,30 @@ def _engines():
     return {"dense": {}}
 
 
-#: Steps of the timed branch: the fold is passed in the third or fourth step;
-#: beyond it the branch runs to large u, where corrections of the loop style fail first
-#: (n = 100: step 7), the rounding of its residual being different.
-STEPS = 5
+#: At most this many steps of the timed branch; it stops one step after the fold
+#: (:class:`PastFold`): beyond the fold the branch runs to large u, where the
+#: corrections of the loop style fail first (n = 100: step 7), the rounding of its
+#: residual being different.
+STEPS = 60
+#: ``tol = residual_tol = TOL_H2 / h**2``: the residual is scaled by ``1 / h**2``, and so
+#: is its rounding floor (with the default 1e-10 the corrections fail from n ~ 200 on,
+#: and the branch stops before the fold on both tapes and both engines).
+TOL_H2 = 1e-14
+
+
+class PastFold:
+    """``continue_branch`` callback: stop at the first step ending with ``lam`` below
+    the largest ``lam`` reached (the fold has been passed)."""
+
+    def __init__(self):
+        self.lam_max = -np.inf
+
+    def __call__(self, segment, continuer):
+        lam = float(segment(segment.a_max)[-1])
+        if lam < self.lam_max:
+            return False
+        self.lam_max = lam
+        return True
 
 
 def part_step(args):
@@ -143,7 +163,7 @@ def part_step(args):
         for f in bratu_styles(10).values():
             for tape in ("array", "scalar"):
                 continue_branch(Problem(f, 10, tape=tape, **opts), np.zeros(10), 0.0,
-                                lam_range=(-1.0, 4.0), max_steps=STEPS)
+                                lam_range=(-1.0, 4.0), max_steps=STEPS, callback=PastFold())
     ns = [n for n in (50, 100, 200, 500, 1000, 2000, 5000, 10000) if n <= args.nmax]
     engines = _engines()
     print("Part 2: time per ANM step (ms), Bratu from (0, 0) through the fold; trace = "
@@ -151,6 +171,7 @@ def part_step(args):
           "same n and engine")
     print(f"{'n':>6} {'engine':>7} {'style':>6} {'tape':>7} | {'trace':>9} {'per step':>9} "
           f"{'steps':>6} {'fold lam':>18} {'ratio':>7}")
+    fits = {}
     for n in ns:
         styles = bratu_styles(n)
         for engine, opts in engines.items():
@@ -166,8 +187,10 @@ def part_step(args):
                         t0 = time.process_time()
                         p = Problem(f, n, tape=tape, **opts)
                         t1 = time.process_time()
+                        tol = TOL_H2 / (1.0 / (n + 1)) ** 2
                         b = continue_branch(p, np.zeros(n), 0.0, lam_range=(-1.0, 4.0),
-                                            max_steps=STEPS)
+                                            max_steps=STEPS, callback=PastFold(), tol=tol,
+                                            residual_tol=tol)
                         t2 = time.process_time()
                         steps = b.counters.steps
                         best_tr = min(best_tr, t1 - t0)
@@ -178,8 +201,17 @@ def part_step(args):
                         base = best_step
                     results.append((style, tape, best_tr, best_step, steps, fold))
             for style, tape, tr, st_, steps, fold in results:
+                fits.setdefault((engine, style, tape), []).append((n, st_))
                 print(f"{n:>6} {engine:>7} {style:>6} {tape:>7} | {tr * 1e3:9.2f} "
                       f"{st_ * 1e3:9.3f} {steps:>6} {fold:18.13f} {st_ / base:7.2f}", flush=True)
+
+
+    print("fitted exponents of the time per step (time ~ n^p, least squares on log-log):")
+    for (engine, style, tape), pts in sorted(fits.items()):
+        if len(pts) >= 2:
+            x, y = np.log([q[0] for q in pts]), np.log([q[1] for q in pts])
+            print(f"  {engine:>7} {style:>6} {tape:>7}: p = {np.polyfit(x, y, 1)[0]:.2f} "
+                  f"(n = {pts[0][0]} ... {pts[-1][0]})")
 
 
 def _fmt(v, unit=1e3):
