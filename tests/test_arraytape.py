@@ -631,3 +631,26 @@ def test_sweep_set_input_without_rhs_or_twice_is_consistent():
     sw.set_input(1, C[1])
     C2 = np.stack([C[0] * 0.5, C[1]])
     assert _rel(sw.T[at.out, :2].T, st_.series(C2)) <= 1e-11
+
+
+def test_beam_explore_on_the_array_tape_and_the_sparse_engine():
+    """The beam's pitchfork and both post-buckled branches: array tape on the sparse
+    engine against the scalar tape on the dense engine."""
+    from flexkin.continuation import Problem, explore
+    from flexkin.models import Beam
+    N = 40
+    base = Beam(N=N).problem()
+    arr = Problem(base.func, N, lam_name="P", tape="array", jacobian="sparse")
+    assert isinstance(arr.tape, ArrayTape)
+    dgs = [explore(p, np.zeros(N), 0.0, lam_range=(0.0, 4.0))
+           for p in (base.with_jacobian("dense"), arr)]
+    pts = [[q for q in dg.points if "bifurcation" in q.kind] for dg in dgs]
+    assert len(pts[0]) == len(pts[1]) == 1
+    assert pts[0][0].kind == pts[1][0].kind == "simple bifurcation"
+    assert abs(pts[0][0].U[-1] - pts[1][0].U[-1]) <= 1e-10
+    assert len(dgs[0].branches) == len(dgs[1].branches) == 4
+
+    def ends(dg):
+        return sorted((round(float(b.branch.segments[-1].end[-1]), 8),
+                       round(float(b.branch.segments[-1].end[-2]), 6)) for b in dg.branches)
+    assert ends(dgs[0]) == ends(dgs[1])
