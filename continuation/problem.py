@@ -280,7 +280,8 @@ class Problem:
         return self.state_names + (self.lam_name,)
 
     def __repr__(self):
-        return f"Problem({self.name!r}, n={self.n}, lam={self.lam_name!r}, nodes={self.tape.n_nodes})"
+        nodes = getattr(self.tape, "n_nodes", "?")
+        return f"Problem({self.name!r}, n={self.n}, lam={self.lam_name!r}, nodes={nodes})"
 
     # --- evaluation ---------------------------------------------------------------
     def _U(self, u, lam):
@@ -304,10 +305,17 @@ class Problem:
 
     def jacobian(self, u, lam) -> np.ndarray:
         """``dR/dU = [R_u  R_lam]``, shape (n, n + 1)."""
+        if self.sparse:
+            return self.jacobian_sparse_U(self._U(u, lam))[1].toarray()
         return self.tape.jacobian(self._U(u, lam))[1]
 
     def jacobian_U(self, U):
-        """``(R(U), dR/dU)`` for ``U`` of shape (n+1,)."""
+        """``(R(U), dR/dU)`` for ``U`` of shape (n+1,) (a dense array; on the sparse
+        engine assembled from :meth:`jacobian_sparse_U`, O(nonzeros) work and the
+        ``n (n + 1)`` array itself)."""
+        if self.sparse:
+            r, J = self.jacobian_sparse_U(U)
+            return r, J.toarray()
         return self.tape.jacobian(U)
 
     def jacobian_sparse(self, u, lam):
