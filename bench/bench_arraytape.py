@@ -26,8 +26,8 @@ Run from the repository root::
     python bench/bench_arraytape.py [--part tape|step|all] [--nmax N] [--rounds R]
 
 Times are CPU seconds (``time.process_time``, best of ``--rounds``; one round
-above n = 2000) measured in one process; compare the ratios, not the absolute
-times (a shared machine).
+above n = 2000; in part 2 the cases alternate round by round) measured in one
+process; compare the ratios, not the absolute times (a shared machine).
 Nothing here asserts on time.
 """
 
@@ -177,35 +177,30 @@ def part_step(args):
         for engine, opts in engines.items():
             if engine == "dense" and n > 200:
                 continue  # the dense engine is O(n^3) a step
-            base = None
-            results = []
-            for style in ("diff", "loop"):
-                for tape in ("array", "scalar"):
-                    f = styles[style]
-                    best_tr, best_step, steps, fold = np.inf, np.inf, 0, np.nan
-                    for _ in range(args.rounds if n <= 2000 else 1):
-                        t0 = time.process_time()
-                        p = Problem(f, n, tape=tape, **opts)
-                        t1 = time.process_time()
-                        tol = TOL_H2 / (1.0 / (n + 1)) ** 2
-                        b = continue_branch(p, np.zeros(n), 0.0, lam_range=(-1.0, 4.0),
-                                            max_steps=STEPS, callback=PastFold(), tol=tol,
-                                            residual_tol=tol)
-                        t2 = time.process_time()
-                        steps = b.counters.steps
-                        best_tr = min(best_tr, t1 - t0)
-                        best_step = min(best_step, (t2 - t1) / max(steps, 1))
-                        folds = [q.lam for q in b.folds if 1.0 < q.lam < 4.0]
-                        fold = folds[0] if folds else np.nan
-                    if base is None:
-                        base = best_step
-                    results.append((style, tape, best_tr, best_step, steps, fold))
+            cases = [(style, tape) for style in ("diff", "loop") for tape in ("array", "scalar")]
+            best = {c: [np.inf, np.inf, 0, np.nan] for c in cases}
+            tol = TOL_H2 / (1.0 / (n + 1)) ** 2
+            for _ in range(args.rounds if n <= 2000 else 1):
+                for style, tape in cases:  # the cases alternate round by round
+                    rec = best[(style, tape)]
+                    t0 = time.process_time()
+                    p = Problem(styles[style], n, tape=tape, **opts)
+                    t1 = time.process_time()
+                    b = continue_branch(p, np.zeros(n), 0.0, lam_range=(-1.0, 4.0),
+                                        max_steps=STEPS, callback=PastFold(), tol=tol,
+                                        residual_tol=tol)
+                    t2 = time.process_time()
+                    rec[2] = b.counters.steps
+                    rec[0] = min(rec[0], t1 - t0)
+                    rec[1] = min(rec[1], (t2 - t1) / max(rec[2], 1))
+                    folds = [q.lam for q in b.folds if 1.0 < q.lam < 4.0]
+                    rec[3] = folds[0] if folds else np.nan
+            base = best[cases[0]][1]
+            results = [(style, tape, *best[(style, tape)]) for style, tape in cases]
             for style, tape, tr, st_, steps, fold in results:
                 fits.setdefault((engine, style, tape), []).append((n, st_))
                 print(f"{n:>6} {engine:>7} {style:>6} {tape:>7} | {tr * 1e3:9.2f} "
                       f"{st_ * 1e3:9.3f} {steps:>6} {fold:18.13f} {st_ / base:7.2f}", flush=True)
-
-
     print("fitted exponents of the time per step (time ~ n^p, least squares on log-log):")
     for (engine, style, tape), pts in sorted(fits.items()):
         if len(pts) >= 2:
