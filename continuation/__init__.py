@@ -25,7 +25,8 @@ from .taylor import Taylor
 
 __all__ = [
     "ANMContinuer", "ANMOptions", "ArrayTape", "ArrayTracer", "Branch", "ContState",
-    "ConvergenceError", "Counters", "Diagram", "DiagramBranch", "DiagramPoint", "Dual", "PointAnalysis", "Problem", "Segment",
+    "ConvergenceError", "Counters", "Diagram", "DiagramBranch", "DiagramPoint", "Dual",
+    "PointAnalysis", "Problem", "Segment",
     "SingularCurve", "SingularCurveProblem", "SingularJacobianError", "SpecialPoint", "Tape",
     "Taylor", "TaylorDomainError", "Termination", "Tracer", "analyze_point",
     "bifurcation_tangents", "continue_branch", "continue_singular", "explore",

@@ -30,6 +30,23 @@ implements the tape protocol of the sparse engine (``n_in``, ``n_out``,
 the dense methods of :class:`continuation.tape.Tape` (``jacobian``), and
 converts to a scalar :class:`~continuation.tape.Tape` (:meth:`ArrayTape.to_tape`).
 
+Supported: the operators and the ufuncs of the scalar tape (``add subtract
+multiply divide power negative positive square reciprocal absolute sqrt cbrt
+exp expm1 log log1p log2 log10 sin cos tan arcsin arccos arctan arctan2 hypot
+sinh cosh tanh deg2rad radians rad2deg degrees``, ``matmul``, ``np.add.reduce``,
+``out=`` into a traced array), with constant operands (numbers, float arrays;
+a power's exponent one number); the numpy functions ``concatenate stack hstack
+vstack column_stack block append insert delete pad (constant with one value,
+edge, wrap, reflect, symmetric) roll flip fliplr flipud reshape ravel transpose
+swapaxes moveaxis squeeze expand_dims atleast_1d atleast_2d copy take split
+array_split tile repeat broadcast_to diag diagonal triu tril where zeros_like
+ones_like empty_like (zeros) full_like shape ndim size sum mean average cumsum
+diff trace dot inner outer linalg.norm`` (:data:`ARRAY_FUNCTIONS`) and the
+methods ``reshape ravel flatten transpose T squeeze sum mean cumsum dot trace
+copy``. Zero entries of a constant operand (a dense matrix, a vector in
+``u.dot(c)``) are skipped, stored entries of a ``scipy.sparse`` matrix are
+kept (a structural entry of the Jacobian, as in the scalar tape).
+
 Scalar code (``x, y = u``, ``u[i]`` in a Python loop) works: ``u[i]`` is a
 tracer of shape ``()`` and its operations are nodes of one row, so a loop
 costs Python time per element at tracing but evaluates like the array form.

@@ -118,10 +118,12 @@ class Problem:
         How the residual is traced. ``"scalar"``: one node per scalar
         operation (:func:`~continuation.tape.trace`). ``"array"``: one node per
         numpy operation (:func:`~continuation.arraytape.trace_array`: a product
-        with a constant matrix is one linear node, tracing costs O(n) Python
-        calls for array code) and the sparse engine runs it as it is; the
-        compiled dense engine runs it converted to a scalar tape
-        (:meth:`~continuation.arraytape.ArrayTape.to_tape`, the same function).
+        with a constant matrix is one linear node, and array code is traced in
+        a number of Python calls that does not grow with ``n``; scalar code,
+        ``u[i]`` in a loop, is traced too, one row per operation); the sparse
+        engine runs it as it is, the compiled dense engine converted to a
+        scalar tape (:meth:`~continuation.arraytape.ArrayTape.to_tape`, the
+        same function).
         ``"auto"`` (default): ``"array"`` where the sparse engine may run
         (``jacobian="sparse"``, or ``"auto"`` with ``n >= 200``), falling back
         to ``"scalar"`` when the residual uses a function the array tape does

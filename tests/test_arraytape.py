@@ -654,3 +654,88 @@ def test_beam_explore_on_the_array_tape_and_the_sparse_engine():
         return sorted((round(float(b.branch.segments[-1].end[-1]), 8),
                        round(float(b.branch.segments[-1].end[-2]), 6)) for b in dg.branches)
     assert ends(dgs[0]) == ends(dgs[1])
+
+
+# --- every numpy function of the array tape, against the scalar tape ---------------------------
+W4 = np.array([0.5, -1.0, 2.0, 0.25])
+FUNCTIONS = {
+    "reshape_transpose": lambda u, lam: np.transpose(np.reshape(u, (2, 3))) * lam,
+    "expand_squeeze": lambda u, lam: np.squeeze(np.expand_dims(u, 0)) + lam,
+    "atleast": lambda u, lam: np.atleast_2d(u)[0] * np.atleast_1d(lam),
+    "take_tile_repeat": lambda u, lam: np.concatenate(
+        [np.take(u, [4, 0, 2]), np.tile(u[:2], 2), np.repeat(u[1:3], 2) * lam]),
+    "split": lambda u, lam: np.concatenate([a * (i + 1) for i, a in enumerate(
+        np.split(u, 3) + np.array_split(u, 4))]) + lam,
+    "broadcast_delete_insert": lambda u, lam: np.concatenate(
+        [np.broadcast_to(lam, (2,)), np.delete(u, [1, 3]), np.insert(u, 2, lam)]),
+    "flips_moveaxis": lambda u, lam: np.concatenate(
+        [np.flip(u), np.fliplr(u.reshape(2, 3)).ravel(), np.flipud(u.reshape(3, 2)).ravel(),
+         np.moveaxis(u.reshape(2, 3), 0, 1).ravel(), np.swapaxes(u.reshape(3, 2), 0, 1).ravel()]),
+    "diag_triu_tril": lambda u, lam: np.concatenate(
+        [np.diag(u[:3]).ravel(), np.diagonal(u.reshape(2, 3)), np.triu(u.reshape(2, 3)).ravel(),
+         np.tril(u.reshape(3, 2), -1).ravel() * lam, np.diag(u.reshape(2, 3), 1)]),
+    "stacks": lambda u, lam: np.concatenate(
+        [np.vstack([u[:3], u[3:]]).ravel(), np.column_stack([u[:3], u[3:]]).ravel(),
+         np.block([u[:2], lam, u[4:]]), np.append(u[:2], [lam, 1.0])]),
+    "where_like": lambda u, lam: np.concatenate(
+        [np.where(np.arange(6) % 2 == 0, u, lam), np.ones_like(u) * lam, np.full_like(u, 2.0) + u]),
+    "pads": lambda u, lam: np.concatenate(
+        [np.pad(u, (1, 2), constant_values=1.5) * lam, np.pad(u, 2, mode="edge"),
+         np.pad(u, 2, mode="wrap"), np.pad(u, 2, mode="reflect"),
+         np.pad(u, 2, mode="symmetric"), np.pad(u.reshape(2, 3), 1).ravel()]),
+    "reductions": lambda u, lam: np.stack(
+        [np.sum(u), np.mean(u * lam), np.trace(u[:4].reshape(2, 2)),
+         np.average(u, weights=np.arange(1.0, 7.0)), np.linalg.norm(u + 2.0), np.add.reduce(u),
+         u.sum(), u.mean(),
+         u.reshape(2, 3).sum(axis=0)[1], u.reshape(2, 3).mean(axis=1, keepdims=True)[1, 0],
+         u.reshape(2, 3).trace(), np.sum(u.reshape(3, 2), axis=-1, keepdims=True)[2, 0]]),
+    "cumsum_diff": lambda u, lam: np.concatenate(
+        [np.cumsum(u), np.cumsum(u.reshape(2, 3), axis=1).ravel(), u.cumsum(),
+         np.diff(u, prepend=lam), np.diff(u.reshape(2, 3), axis=0).ravel(),
+         np.diff(u, n=3, append=[1.0, lam])]),
+    "products": lambda u, lam: np.concatenate(
+        [np.outer(u[:2], u[2:4]).ravel(), np.outer(W4, u[:2]).ravel(), [np.inner(u[:4], W4)],
+         [np.dot(u[:4], u[2:])], [u[:4] @ W4], [W4 @ u[:4]], u.reshape(2, 3) @ u[:3],
+         u[:2] @ u.reshape(2, 3), (u.reshape(2, 3) @ u.reshape(3, 2)).ravel(),
+         (W4.reshape(2, 2) @ u[:4].reshape(2, 2)).ravel(), u[:4].reshape(2, 2) @ W4[:2],
+         [u.dot(np.arange(1.0, 7.0))], np.matmul(np.ones((2, 6)), u)]),
+    "object_arrays": lambda u, lam: np.array([u[0] * u[1], lam, 2.0], dtype=object) + u[:3],
+    "ufunc_out": lambda u, lam: np.multiply(u, lam, out=np.zeros_like(u)),
+    "scipy_sparse_left_2d": lambda u, lam: (scipy.sparse.csr_matrix(W4.reshape(2, 2)) @ u[
+        :4].reshape(2, 2)).ravel() * lam,
+}
+
+
+@pytest.mark.parametrize("name", sorted(FUNCTIONS))
+def test_numpy_functions_against_the_scalar_tape(name):
+    # (constant vectors without zeros: the array tape skips the zero entries of every
+    # constant operand, the scalar tape those of a matrix only, so its pattern of
+    # u.dot(c) keeps a column where c is 0)
+    f = FUNCTIONS[name]
+    call = lambda x: f(x[:-1], x[-1])  # noqa: E731
+    at = trace_array(f, 7, call=call)
+    st_call = call
+    if name == "scipy_sparse_left_2d":  # scipy's own A @ U rejects object arrays
+        def st_call(x):
+            return (x[:4].reshape(2, 2).T @ scipy.sparse.csr_matrix(W4.reshape(2, 2)).T).T \
+                .ravel() * x[-1]
+    st_ = trace(f, 7, call=st_call)
+    rng = np.random.default_rng(3)
+    x = rng.uniform(0.2, 0.9, 7)
+    assert at.n_out == st_.n_out
+    assert _rel(at.values(x), st_.values(x)) <= RTOL
+    assert _rel(at.values(x), np.ravel(np.asarray(f(x[:-1], x[-1]), dtype=float))) <= 1e-12
+    assert _rel(at.jacobian(x)[1], st_.jacobian(x)[1]) <= RTOL
+    C = rng.normal(size=(6, 7)) * 0.3
+    C[0] = x
+    assert _rel(at.series(C), st_.series(C)) <= RTOL
+    indptr, indices = at.jac_pattern()
+    assert [indices[indptr[i]:indptr[i + 1]].tolist() for i in range(at.n_out)] == \
+        scalar_pattern(st_)
+
+
+def test_empty_like_is_zero_and_constant_zeros_are_not_structural():
+    at = trace_array(None, 3, call=lambda x: np.empty_like(x) + x.dot(np.array([0.0, 1.0, 2.0])))
+    np.testing.assert_array_equal(at.values(np.array([1.0, 2.0, 3.0])), [8.0, 8.0, 8.0])
+    indptr, indices = at.jac_pattern()
+    assert indices.tolist() == [1, 2] * 3
