@@ -969,12 +969,12 @@ def _matmul(a, b_):
 _STRUCT_ONE = ("reshape", "ravel", "transpose", "squeeze", "expand_dims", "atleast_1d",
                "atleast_2d", "copy", "take", "split", "array_split", "tile", "repeat",
                "broadcast_to", "delete", "roll", "flip", "fliplr", "flipud", "moveaxis",
-               "swapaxes", "diagonal", "asarray", "array")
+               "swapaxes", "diagonal")
 _STRUCT_SEQ = ("stack", "hstack", "vstack", "column_stack", "block")
 
 #: numpy function -> implementation ``(builder, *args, **kwargs)`` on the array tape.
 ARRAY_FUNCTIONS = {
-    **{getattr(np, n): _simple(getattr(np, n)) for n in _STRUCT_ONE if hasattr(np, n)},
+    **{getattr(np, n): _simple(getattr(np, n)) for n in _STRUCT_ONE},
     **{getattr(np, n): _simple_seq(getattr(np, n)) for n in _STRUCT_SEQ},
     **{getattr(np, n): _info(getattr(np, n)) for n in ("shape", "ndim", "size")},
     np.concatenate: _f_concatenate, np.append: _f_append, np.insert: _f_insert,
@@ -984,8 +984,6 @@ ARRAY_FUNCTIONS = {
     np.diff: _f_diff, np.trace: _f_trace, np.dot: _f_dot, np.inner: _f_inner,
     np.outer: _f_outer, np.average: _f_average, np.linalg.norm: _f_norm,
 }
-ARRAY_FUNCTIONS.pop(np.asarray, None)
-ARRAY_FUNCTIONS.pop(np.array, None)
 
 
 def _names():
