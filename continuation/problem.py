@@ -10,7 +10,7 @@ import numpy as np
 from . import _kernels as K
 from .errors import ConvergenceError, SingularJacobianError
 from ._seriesops import SeriesOps, series_array
-from .arraytape import ArrayTape, trace_array
+from .arraytape import ArrayTape, ArrayTracer, trace_array
 from .tape import Tape, trace
 from ..errors import InputError, InputTypeError
 
@@ -44,7 +44,9 @@ class ArrayResidual:
     ``ArrayResidual(f)(u, lam)`` calls ``f(u, lam)`` with ``u`` a numpy array
     whatever sequence the caller passes: a :class:`SeriesArray` (object array)
     when ``u`` holds series (tracers, Taylor series, duals), a float array
-    otherwise. A residual written with numpy array code (``u[1:] - u[:-1]``,
+    otherwise; an :class:`~continuation.arraytape.ArrayTracer` (the array
+    tape's traced array) is passed as it is. A residual written with numpy
+    array code (``u[1:] - u[:-1]``,
     ``np.concatenate``, slice assignment) then behaves the same on every
     caller, including those that build ``u`` as a list (the extended systems of
     :mod:`continuation.singular`).
@@ -60,6 +62,8 @@ class ArrayResidual:
         self.__name__ = getattr(residual, "__name__", type(residual).__name__)
 
     def __call__(self, u, lam):
+        if isinstance(u, ArrayTracer):  # the array tape traces the array as it is
+            return self.residual(u, lam)
         if isinstance(u, np.ndarray):
             if u.dtype == object:
                 u = series_array(u)
@@ -255,15 +259,18 @@ class Problem:
         """``(tape, kind)``: the residual traced as ``kind`` (``"scalar"`` or
         ``"array"``); with ``fallback``, into the scalar tape where the array tape
         does not support the residual (an :class:`InputTypeError`, e.g.
-        :class:`~continuation.tape.UnsupportedFunctionError`)."""
+        :class:`~continuation.tape.UnsupportedFunctionError`, or outputs of
+        another size than on the scalar tape)."""
         func = self.func
         if kind == "array":
-            raw = func.residual  # the user's function, on the array tracer itself
             try:
-                return trace_array(raw, self.n + 1, call=lambda x: raw(x[:-1], x[-1])), kind
+                tape = trace_array(func, self.n + 1, call=lambda x: func(x[:-1], x[-1]))
             except InputTypeError:
                 if not fallback:
                     raise
+            else:
+                if tape.n_out == self.n or not fallback:
+                    return tape, kind
         return trace(func, self.n + 1, call=lambda x: func(x[:-1], x[-1])), "scalar"
 
     def wrap(self, dU) -> np.ndarray:

@@ -739,3 +739,28 @@ def test_empty_like_is_zero_and_constant_zeros_are_not_structural():
     np.testing.assert_array_equal(at.values(np.array([1.0, 2.0, 3.0])), [8.0, 8.0, 8.0])
     indptr, indices = at.jac_pattern()
     assert indices.tolist() == [1, 2] * 3
+
+
+def test_extended_system_of_a_large_problem_traces_on_the_array_tape():
+    """The minimally extended system (2n + 1 >= 200 unknowns: tape='auto' picks the array
+    tape) calls the base residual on parts of the traced array; it is the same function
+    as on the scalar tape."""
+    from flexkin.continuation import Problem
+    from flexkin.continuation.singular_system import SingularCurveProblem, _ExtendedResidual
+    n = 100
+    h = 1.0 / (n + 1)
+
+    def bratu(u, lam):
+        return np.diff(np.pad(u, 1), 2) / h**2 + lam * np.exp(u)
+
+    base = Problem(bratu, n)
+    rng = np.random.default_rng(0)
+    psi, c = rng.normal(size=n), rng.normal(size=n)
+    ext = SingularCurveProblem(base, psi, c)
+    assert ext.tape_kind == "array" and isinstance(ext.tape, ArrayTape)
+    res = _ExtendedResidual(base.func, n, psi / np.linalg.norm(psi), c / np.linalg.norm(c))
+    ref = Problem(res, 2 * n + 1, tape="scalar", jacobian="dense")
+    C = rng.normal(size=(6, 2 * n + 2)) * 0.3
+    C[0] = rng.uniform(0.0, 0.5, 2 * n + 2)
+    assert _rel(ext.jacobian_U(C[0])[1], ref.jacobian_U(C[0])[1]) <= RTOL
+    assert _rel(ext.series(C), ref.series(C)) <= RTOL
