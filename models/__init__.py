@@ -19,3 +19,7 @@ __all__ = [
 from .beam import Beam, beam_problem  # noqa: E402  (the compliant beam model)
 
 __all__ += ["Beam", "beam_problem"]
+
+from .bratu import Bratu1D, Bratu2D  # noqa: E402  (the Bratu problems, issue 10)
+
+__all__ += ["Bratu1D", "Bratu2D"]
