@@ -69,7 +69,7 @@ class FOResult:
         Unit tangents ``t_i`` (``J(U_i) t_i = 0``), consistently oriented.
     counters : FOCounters
     termination : str
-        ``"lam_range"``, ``"max_steps"``, ``"step_too_small"``.
+        ``"lam_range"``, ``"max_steps"``, ``"step_too_small"``, ``"stop"``.
     steps_h : (p - 1,) ndarray
         Step lengths ``h`` of the accepted steps.
     s_end : float
@@ -94,6 +94,13 @@ def _null_tangent(J, border):
     rhs[-1] = 1.0
     t = np.linalg.solve(A, rhs)
     return t / np.linalg.norm(t)
+
+
+def _issparse(a) -> bool:
+    if not type(a).__module__.startswith("scipy.sparse"):
+        return False
+    from scipy.sparse import issparse
+    return issparse(a)
 
 
 def _chord_length(points):
@@ -123,7 +130,8 @@ def _hermite_crossing(P0, P1, t0, t1, bound):
 
 def first_order_continuation(problem, u0, lam0, direction=1, *, h0=0.1, h_max=1.0, h_min=1e-10,
                              tol=1e-12, xtol=1e-10, max_newton=8, n_opt=3, max_angle=0.5,
-                             max_steps=100_000, lam_range=None) -> FOResult:
+                             max_steps=100_000, lam_range=None, jacobian=None,
+                             stop=None) -> FOResult:
     """Trace one branch of ``problem`` by first-order pseudo-arclength continuation.
 
     Parameters
@@ -149,6 +157,17 @@ def first_order_continuation(problem, u0, lam0, direction=1, *, h0=0.1, h_max=1.
         Largest accepted angle (rad) between successive tangents.
     max_steps : int
     lam_range : (lo, hi) or None
+    jacobian : callable, optional
+        ``jacobian(u, lam) -> dR/dU`` of shape ``(n, n + 1)`` in place of
+        ``problem.jacobian``. When it returns a ``scipy.sparse`` matrix every
+        linear solve (start correction, corrector, tangents) is a sparse LU
+        (:func:`scipy.sparse.linalg.splu`) of the bordered matrix, and the
+        initial tangent is the solution of ``[J; e_lam^T] t = e_last`` instead
+        of an SVD (``R_u`` must be nonsingular at the start). Each LU counts as
+        one factorisation.
+    stop : callable, optional
+        ``stop(U) -> bool`` on each accepted point: the branch ends there
+        (termination ``"stop"``).
 
     Returns
     -------
@@ -161,9 +180,18 @@ def first_order_continuation(problem, u0, lam0, direction=1, *, h0=0.1, h_max=1.
         c.residual_evaluations += 1
         return problem.residual(U[:n], U[n])
 
+    jac_of = problem.jacobian if jacobian is None else jacobian
+
     def jac(U):
         c.jacobian_evaluations += 1
-        return problem.jacobian(U[:n], U[n])
+        return jac_of(U[:n], U[n])
+
+    def bordered_solve(J, border, rhs):
+        if _issparse(J):
+            import scipy.sparse as sp
+            from scipy.sparse.linalg import splu
+            return splu(sp.vstack([J, sp.csr_matrix(border[None, :])], format="csc")).solve(rhs)
+        return np.linalg.solve(np.vstack([J, border[None, :]]), rhs)
 
     # start point: Newton at fixed lam0
     U = np.append(np.asarray(u0, dtype=float), float(lam0))
@@ -173,13 +201,22 @@ def first_order_continuation(problem, u0, lam0, direction=1, *, h0=0.1, h_max=1.
             break
         J = jac(U)
         c.factorisations += 1
-        U[:n] += np.linalg.solve(J[:, :n], -r)
+        if _issparse(J):
+            from scipy.sparse.linalg import spsolve
+            U[:n] += spsolve(J.tocsc()[:, :n], -r)
+        else:
+            U[:n] += np.linalg.solve(J[:, :n], -r)
     else:
         raise RuntimeError("first_order_continuation: the start point did not converge")
     J = jac(U)
-    _, _, vt = np.linalg.svd(J)  # initial tangent: the null vector of J
     c.factorisations += 1
-    t = vt[-1] * (np.sign(vt[-1][-1]) * direction if vt[-1][-1] != 0 else 1.0)
+    if _issparse(J):  # initial tangent: [J; e_lam^T] t = e_last, then normalised
+        e_lam = np.zeros(n + 1)
+        e_lam[-1] = 1.0
+        t = bordered_solve(J, e_lam, e_lam) * direction
+    else:
+        _, _, vt = np.linalg.svd(J)  # initial tangent: the null vector of J
+        t = vt[-1] * (np.sign(vt[-1][-1]) * direction if vt[-1][-1] != 0 else 1.0)
     t /= np.linalg.norm(t)
 
     pts = [U.copy()]
@@ -208,11 +245,10 @@ def first_order_continuation(problem, u0, lam0, direction=1, *, h0=0.1, h_max=1.
                 break
             g = np.append(r, t @ (V - Up))
             J = jac(V)
-            A = np.vstack([J, t[None, :]])
             c.factorisations += 1
             try:
-                dV = np.linalg.solve(A, -g)
-            except np.linalg.LinAlgError:
+                dV = bordered_solve(J, t, -g)
+            except (np.linalg.LinAlgError, RuntimeError):  # (splu: "exactly singular")
                 break
             V += dV
             its += 1
@@ -225,8 +261,18 @@ def first_order_continuation(problem, u0, lam0, direction=1, *, h0=0.1, h_max=1.
         if ok:
             Jn = jac(V)
             c.factorisations += 1
-            tn = _null_tangent(Jn, t)
-            if np.arccos(np.clip(tn @ t, -1.0, 1.0)) > max_angle:
+            if _issparse(Jn):
+                rhs = np.zeros(n + 1)
+                rhs[-1] = 1.0
+                try:
+                    tn = bordered_solve(Jn, t, rhs)
+                    tn = tn / np.linalg.norm(tn)
+                except RuntimeError:  # (exactly singular)
+                    tn = None
+            else:
+                tn = _null_tangent(Jn, t)
+            if tn is None or not np.all(np.isfinite(tn)) \
+                    or np.arccos(np.clip(tn @ t, -1.0, 1.0)) > max_angle:
                 ok = False
         if not ok:
             c.rejected_steps += 1
@@ -241,6 +287,9 @@ def first_order_continuation(problem, u0, lam0, direction=1, *, h0=0.1, h_max=1.
         pts.append(U.copy())
         tans.append(t.copy())
         c.steps += 1
+        if stop is not None and stop(U):
+            termination = "stop"
+            break
         if not lo <= U[-1] <= hi:
             # the last point (converged, on R = 0) lies beyond the bound: the branch is
             # cut where the Hermite interpolant of the last interval reaches it
