@@ -8,8 +8,8 @@
   against the continuum value (1-D: the closed form ``8 (a^2 - 1)``, ``a = coth a``,
   recomputed here; 2-D: the literature value 6.80812442, known to 9 digits);
 * the engine's fold (``continue_branch`` from ``u = 0, lam = 0``) against the
-  extended solve, at the sizes the dense engine reaches in a few seconds
-  (larger sizes slow-marked);
+  extended solve, at small sizes by default (the dense engine, ``jacobian="auto"``
+  below n = 200), up to n = 10,000 (the sparse engine) slow-marked;
 * bad input.
 """
 
@@ -128,8 +128,8 @@ def test_2d_fold_converges_at_second_order_up_to_n_10000():
 
 
 # --- the engine's fold against the extended solve ------------------------------------------
-def engine_fold(model):
-    b = continue_branch(model.problem(), np.zeros(model.n), 0.0, lam_range=(-1.0, 10.0),
+def engine_fold(model, **kw):
+    b = continue_branch(model.problem(**kw), np.zeros(model.n), 0.0, lam_range=(-1.0, 10.0),
                         max_steps=80)
     assert len(b.folds) == 1, (b.folds, b.rejected, b.message)
     return b.folds[0]
@@ -139,12 +139,18 @@ def engine_fold(model):
                                    Bratu1D(30, "loop"), Bratu2D(4), Bratu2D(6, "matrix"),
                                    Bratu2D(5, "loop"), Bratu2D(8)],
                          ids=lambda m: f"{type(m).__name__}-{m.n}-{m.form}")
-def test_engine_fold_is_the_extended_fold(model):
+def test_engine_fold_is_the_extended_fold(model, **kw):
     u, lam, _ = model.extended_fold()
-    f = engine_fold(model)
+    f = engine_fold(model, **kw)
     assert f.info["converged"] is True
     assert abs(f.lam - lam) <= 1e-9 * lam  # measured <= 1.3e-14
     assert np.max(np.abs(f.u - u)) <= 1e-9 * np.max(np.abs(u))
+
+
+@pytest.mark.parametrize("model", [Bratu1D(50), Bratu2D(6), Bratu1D(40, "loop")],
+                         ids=lambda m: f"{type(m).__name__}-{m.n}-{m.form}")
+def test_sparse_engine_fold_is_the_extended_fold(model):
+    test_engine_fold_is_the_extended_fold(model, jacobian="sparse")
 
 
 @pytest.mark.slow
@@ -156,12 +162,15 @@ def test_engine_fold_is_the_extended_fold_larger(model):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="engine defect (reported to the lead): at n = 1000 the "
-                   "fold's refinement by re-expansion stops short of its absolute 1e-13 "
-                   "tolerance on the root, and the fold (right to 3e-14) is dropped as "
-                   "a 'fold candidate'")
-def test_engine_fold_at_n_1000():
-    test_engine_fold_is_the_extended_fold(Bratu1D(1000))
+@pytest.mark.parametrize("n", [1000, 10000])
+def test_engine_fold_at_large_n(n):
+    """The sparse engine (``jacobian="auto"`` picks it from n = 200 on a banded problem).
+
+    Before the fold refinement's fix merged from h-sparse, the fold at n = 1000 was dropped
+    as a non-converged "fold candidate" (the refinement's absolute tolerance on the root)."""
+    model = Bratu1D(n)
+    assert model.problem().sparse
+    test_engine_fold_is_the_extended_fold(model)
 
 
 # --- the three forms are one residual ---------------------------------------------------------
