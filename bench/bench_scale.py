@@ -204,11 +204,14 @@ class BratuExact:
         """Max-norm of the Newton correction of ``U`` onto ``R = 0`` in ``t^T (V - U) = 0``."""
         V = U.copy()
         for _ in range(20):
-            g = np.append(self.residual(V), t @ (V - U))
-            if np.max(np.abs(g)) <= 1e-14:
+            w = 1e-3 / float(np.max(np.abs(t)))  # (the border scaled: see first_order.py)
+            g = np.append(self.residual(V), w * (t @ (V - U)))
+            J = self.jacobian(V[:-1], V[-1])
+            M = sp.vstack([J, sp.csr_matrix(w * t[None, :])], format="csc")
+            d = splu(M, diag_pivot_thresh=0.1).solve(g)
+            V -= d
+            if np.max(np.abs(d)) <= 1e-14 * max(1.0, float(np.max(np.abs(V)))):
                 break
-            M = sp.vstack([self.jacobian(V[:-1], V[-1]), sp.csr_matrix(t[None, :])], format="csc")
-            V -= splu(M).solve(g)
         return float(np.max(np.abs(V - U)))
 
 
@@ -252,18 +255,18 @@ def fo_table(n: int, fo_jacobian: str, kw: dict) -> str:
     lines.append(f"| ANM (K = 20, eps = 1e-6) | - | {c.steps} | {c.factorisations} | {t_anm:.2f} | "
                  f"{acc_anm:.2e} | {br.end[-1]:.4f} | 1 | 1 |")
     jac = ex.jacobian if fo_jacobian == "sparse" else None
-    h_max = 0.4
+    h_max = 0.4 * np.sqrt(n)  # (the branch's length in U grows as sqrt(n))
     for _ in range(14):
         t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            res = first_order_continuation(p, np.zeros(n), 0.0, h0=min(0.1, h_max), h_max=h_max,
+            res = first_order_continuation(p, np.zeros(n), 0.0, h0=min(1.0, h_max), h_max=h_max,
                                            lam_range=(-1.0, 10.0), jacobian=jac,
                                            stop=lambda U: float(np.max(U[:-1])) > U_STOP)
         t_fo = time.perf_counter() - t0
         acc = fo_accuracy(ex, res)
         fc = res.counters
-        lines.append(f"| first order ({fo_jacobian} Jacobian) | {h_max:g} | {fc.steps} "
+        lines.append(f"| first order ({fo_jacobian} Jacobian) | {h_max:.3g} | {fc.steps} "
                      f"({fc.rejected_steps}) | {fc.factorisations} | {t_fo:.2f} | {acc:.2e} | "
                      f"{res.points[-1, -1]:.4f} | {fc.factorisations / c.factorisations:.1f} | "
                      f"{t_fo / t_anm:.1f} |")
@@ -271,7 +274,7 @@ def fo_table(n: int, fo_jacobian: str, kw: dict) -> str:
             lines.append(f"(that run ended by {res.termination!r})")
         if acc <= acc_anm:
             lines.append("")
-            lines.append(f"Matched at h_max = {h_max:g}: the first-order run is the first whose "
+            lines.append(f"Matched at h_max = {h_max:.3g}: the first-order run is the first whose "
                          f"accuracy is at least the ANM's ({acc:.2e} <= {acc_anm:.2e}); it takes "
                          f"{fc.factorisations / c.factorisations:.1f} times the factorisations and "
                          f"{t_fo / t_anm:.1f} times the wall time.")

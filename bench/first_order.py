@@ -161,7 +161,9 @@ def first_order_continuation(problem, u0, lam0, direction=1, *, h0=0.1, h_max=1.
         ``jacobian(u, lam) -> dR/dU`` of shape ``(n, n + 1)`` in place of
         ``problem.jacobian``. When it returns a ``scipy.sparse`` matrix every
         linear solve (start correction, corrector, tangents) is a sparse LU
-        (:func:`scipy.sparse.linalg.splu`) of the bordered matrix, and the
+        (:func:`scipy.sparse.linalg.splu`, the border row scaled to ``1e-3``
+        of the largest Jacobian entry, threshold pivoting 0.1) of the bordered
+        matrix, and the
         initial tangent is the solution of ``[J; e_lam^T] t = e_last`` instead
         of an SVD (``R_u`` must be nonsingular at the start). Each LU counts as
         one factorisation.
@@ -188,9 +190,16 @@ def first_order_continuation(problem, u0, lam0, direction=1, *, h0=0.1, h_max=1.
 
     def bordered_solve(J, border, rhs):
         if _issparse(J):
+            # the border row scaled down (and threshold pivoting) so that the LU does
+            # not pivot on it early, which fills the factors (as the sparse engine does)
             import scipy.sparse as sp
             from scipy.sparse.linalg import splu
-            return splu(sp.vstack([J, sp.csr_matrix(border[None, :])], format="csc")).solve(rhs)
+            w = 1e-3 * float(np.max(np.abs(J.data), initial=1.0)) \
+                / max(float(np.max(np.abs(border))), 1e-300)
+            M = sp.vstack([J, sp.csr_matrix(w * border[None, :])], format="csc")
+            b = np.array(rhs, dtype=float)
+            b[-1] *= w
+            return splu(M, diag_pivot_thresh=0.1).solve(b)
         return np.linalg.solve(np.vstack([J, border[None, :]]), rhs)
 
     # start point: Newton at fixed lam0
