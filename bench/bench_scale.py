@@ -24,13 +24,17 @@ Three parts, each a table (ratios within the table come from this one run):
    ``U_STOP``. Accuracy of a run: the largest distance from the branch, in the max-norm
    over ``U = (u, lam)``, of points sampled along it (``SAMPLES`` per ANM segment, on its
    polynomial, and per first-order interval, on the cubic Hermite interpolant the
-   baseline's points and tangents define); the distance of a sample is the Newton
+   baseline's points and tangents define, interior points only); the distance of a sample is the Newton
    correction that takes it onto ``R = 0`` in the hyperplane through it normal to the
    branch's local tangent (Newton with the exact sparse Jacobian of the model, written
    here, solved by SuperLU: the "fine reference"). The baseline is run with its maximum
    step ``h_max`` halved until its accuracy is at least the ANM's; the table reports each
    run: accepted steps, Jacobian factorisations (the ANM's: one per step plus its
-   corrections, the counters of ``Branch.counters``), wall time, and the ratios.
+   corrections, the counters of ``Branch.counters``), wall time, and the ratios. The ANM is
+   run at the settings of :data:`ANM_RUNS`, the baseline from ``h_max = 0.4 sqrt(n)``
+   halved until it is at least as accurate as the most accurate ANM run (its other
+   settings are its defaults: tol 1e-12, n_opt 3, max_angle 0.5); each ANM run is matched
+   with the cheapest baseline run at least as accurate.
    ``--fo-jacobian sparse`` (default) gives the baseline the model's exact sparse
    Jacobian (sparse LU of each bordered system); ``dense`` makes it use
    ``problem.jacobian`` and dense solves like the ANM engine of this commit.
@@ -102,7 +106,7 @@ def case(kind: str, size: int, kw: dict):
         m = Bratu2D(size)
         return m.problem(**kw), np.zeros(m.n), 0.0, dict(lam_range=(-1.0, 20.0)), m.n
     b = Beam(size)
-    p = b.problem() if not kw else Problem(b.problem().func, b.N, lam_name="P", **kw)
+    p = b.problem() if not kw else Problem(b.problem().func, b.N, lam_name="P", **kw)  # (Beam.problem takes no options)
     P0 = 1.1 * b.euler_load()
     alpha = float(b.elastica(P0)["alpha"])
     u0 = solve(p, P0, alpha * np.sin(np.pi * (np.arange(size) + 0.5) / (2 * size)))
@@ -239,50 +243,66 @@ def fo_accuracy(ex: BratuExact, res) -> float:
     return worst
 
 
-def fo_table(n: int, fo_jacobian: str, kw: dict) -> str:
+#: The ANM runs of the comparison: the defaults (K = 20, eps = 1e-6, residual bound 1e-10
+#: along each segment, which sets the step on this problem), without the residual bound
+#: (the steps are then the a* of eps), and a tighter eps.
+ANM_RUNS = (("defaults (eps = 1e-6, residual_tol = 1e-10)", {}),
+            ("eps = 1e-4, residual_tol = None", {"eps": 1e-4, "residual_tol": None}),
+            ("eps = 1e-6, residual_tol = None", {"eps": 1e-6, "residual_tol": None}),
+            ("eps = 1e-10", {"eps": 1e-10}))
+
+
+def fo_table(n: int, fo_jacobian: str, kw: dict, halvings: int = 9) -> str:
     ex = BratuExact(n)
     p = Bratu1D(n).problem(**kw)
     box = (np.full(n, -1.0), np.full(n, U_STOP))
     continue_branch(p, np.zeros(n), 0.0, lam_range=(-1.0, 10.0), box=box, max_steps=3)  # warm-up
-    t0 = time.perf_counter()
-    br = continue_branch(p, np.zeros(n), 0.0, lam_range=(-1.0, 10.0), box=box)
-    t_anm = time.perf_counter() - t0
-    c = br.counters
-    acc_anm = anm_accuracy(ex, br)
-    lines = ["| method | h_max | steps (rejected) | Jacobian factorisations | wall [s] | "
-             "max distance from the branch | lam at the end | factorisations / ANM's | "
-             "time / ANM's |", "|---|---|---|---|---|---|---|---|---|"]
-    lines.append(f"| ANM (K = 20, eps = 1e-6) | - | {c.steps} | {c.factorisations} | {t_anm:.2f} | "
-                 f"{acc_anm:.2e} | {br.end[-1]:.4f} | 1 | 1 |")
+    runs = []  # (method, setting, steps, rejected, factorisations, wall, accuracy, lam_end)
+    for label, options in ANM_RUNS:
+        t0 = time.perf_counter()
+        br = continue_branch(p, np.zeros(n), 0.0, lam_range=(-1.0, 10.0), box=box, **options)
+        wall = time.perf_counter() - t0
+        c = br.counters
+        runs.append(("ANM", label, c.steps, 0, c.factorisations, wall,
+                     anm_accuracy(ex, br), float(br.end[-1])))
+    target = min(r[6] for r in runs)
     jac = ex.jacobian if fo_jacobian == "sparse" else None
     h_max = 0.4 * np.sqrt(n)  # (the branch's length in U grows as sqrt(n))
-    for _ in range(14):
+    for _ in range(halvings + 1):
         t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             res = first_order_continuation(p, np.zeros(n), 0.0, h0=min(1.0, h_max), h_max=h_max,
                                            lam_range=(-1.0, 10.0), jacobian=jac,
                                            stop=lambda U: float(np.max(U[:-1])) > U_STOP)
-        t_fo = time.perf_counter() - t0
-        acc = fo_accuracy(ex, res)
+        wall = time.perf_counter() - t0
         fc = res.counters
-        lines.append(f"| first order ({fo_jacobian} Jacobian) | {h_max:.3g} | {fc.steps} "
-                     f"({fc.rejected_steps}) | {fc.factorisations} | {t_fo:.2f} | {acc:.2e} | "
-                     f"{res.points[-1, -1]:.4f} | {fc.factorisations / c.factorisations:.1f} | "
-                     f"{t_fo / t_anm:.1f} |")
-        if res.termination != "stop":
-            lines.append(f"(that run ended by {res.termination!r})")
-        if acc <= acc_anm:
-            lines.append("")
-            lines.append(f"Matched at h_max = {h_max:.3g}: the first-order run is the first whose "
-                         f"accuracy is at least the ANM's ({acc:.2e} <= {acc_anm:.2e}); it takes "
-                         f"{fc.factorisations / c.factorisations:.1f} times the factorisations and "
-                         f"{t_fo / t_anm:.1f} times the wall time.")
+        setting = f"h_max = {h_max:.3g}" + ("" if res.termination == "stop"
+                                           else f" (ended: {res.termination})")
+        runs.append((f"first order ({fo_jacobian} Jacobian)", setting, fc.steps,
+                     fc.rejected_steps, fc.factorisations, wall, fo_accuracy(ex, res),
+                     float(res.points[-1, -1])))
+        if runs[-1][6] <= target:
             break
         h_max /= 2.0
-    else:
-        lines.append("")
-        lines.append("Not matched within 14 halvings of h_max.")
+    lines = ["| method | setting | steps (rejected) | Jacobian factorisations | wall [s] | "
+             "max distance from the branch | lam at the end |", "|---|---|---|---|---|---|---|"]
+    for m, st, steps, rej, fac, wall, acc, lam_end in runs:
+        lines.append(f"| {m} | {st} | {steps} ({rej}) | {fac} | {wall:.2f} | {acc:.2e} | "
+                     f"{lam_end:.4f} |")
+    lines += ["", "Matched accuracy: for each ANM run, the cheapest first-order run (fewest "
+              "factorisations) at least as accurate:", "",
+              "| ANM run | its accuracy | first-order run | its accuracy | factorisations, "
+              "first order / ANM | wall time, first order / ANM |", "|---|---|---|---|---|---|"]
+    fo = [r for r in runs if r[0] != "ANM"]
+    for r in (r for r in runs if r[0] == "ANM"):
+        ok = [f for f in fo if f[6] <= r[6]]
+        if not ok:
+            lines.append(f"| {r[1]} | {r[6]:.2e} | none of the runs above | - | - | - |")
+            continue
+        f = min(ok, key=lambda f: f[4])
+        lines.append(f"| {r[1]} | {r[6]:.2e} | {f[1]} | {f[6]:.2e} | {f[4] / r[4]:.1f} | "
+                     f"{f[5] / r[5]:.1f} |")
     return "\n".join(lines)
 
 

@@ -28,7 +28,7 @@ ENGINES = ["default"] + (["sparse"] if "jacobian" in inspect.signature(Problem).
 def beam_problem(b: Beam, engine: str) -> Problem:
     if engine == "default":
         return b.problem()
-    return Problem(b.problem().func, b.N, lam_name="P", jacobian=engine)
+    return b.problem().with_jacobian(engine)
 
 
 def branch_states(N: int, form: str, engine: str):
