@@ -8,11 +8,9 @@ elastica's closed form (:meth:`Beam.elastica`, elliptic integrals) at second ord
 ``1 / N``: the test asserts the error at ``N`` against ``N / 2`` (ratio 4 within 2 %)
 and ``error x N^2 <= 0.7`` (the bound of ``tests/test_models_beam.py``).
 
-Each engine the :class:`Problem` offers is tested: the default, and ``jacobian="sparse"``
-when the ``Problem`` has that option (the sparse engine of issue 10).
+Both engines are tested: ``jacobian="dense"`` and ``jacobian="sparse"`` (the sparse engine
+of issue 10; ``"auto"`` picks it from N = 200).
 """
-
-import inspect
 
 import numpy as np
 import pytest
@@ -21,14 +19,13 @@ from flexkin.continuation import Problem, continue_branch, solve
 from flexkin.models import Beam
 
 P_RATIOS = np.array([1.1, 1.3, 1.5, 1.7, 1.9])
-ENGINES = ["default"] + (["sparse"] if "jacobian" in inspect.signature(Problem).parameters
-                         else [])
+ENGINES = ["dense", "sparse"]
 
 
 def beam_problem(b: Beam, engine: str) -> Problem:
-    if engine == "default":
-        return b.problem()
-    return b.problem().with_jacobian(engine)
+    p = b.problem().with_jacobian(engine)
+    assert p.sparse == (engine == "sparse")
+    return p
 
 
 def branch_states(N: int, form: str, engine: str):
