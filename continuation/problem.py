@@ -10,6 +10,7 @@ import numpy as np
 from . import _kernels as K
 from .errors import ConvergenceError, SingularJacobianError
 from ._seriesops import SeriesOps, series_array
+from .arraytape import ArrayTape, trace_array
 from .tape import Tape, trace
 from ..errors import InputError, InputTypeError
 
@@ -33,6 +34,8 @@ JACOBIAN_MODES = ("auto", "dense", "sparse")
 AUTO_SPARSE_MIN_N = 200
 #: ...when at most this fraction of the Jacobian's ``n (n + 1)`` entries are structural nonzeros.
 AUTO_SPARSE_MAX_DENSITY = 0.1
+#: ``Problem(tape=...)`` values.
+TAPE_KINDS = ("auto", "scalar", "array")
 
 
 class ArrayResidual:
@@ -111,6 +114,19 @@ class Problem:
         has at most 10 % nonzeros (:data:`AUTO_SPARSE_MAX_DENSITY`), else
         ``"dense"``; the choice is :attr:`sparse`. Results do not depend on it
         beyond rounding.
+    tape : {"auto", "scalar", "array"}
+        How the residual is traced. ``"scalar"``: one node per scalar
+        operation (:func:`~continuation.tape.trace`). ``"array"``: one node per
+        numpy operation (:func:`~continuation.arraytape.trace_array`: a product
+        with a constant matrix is one linear node, tracing costs O(n) Python
+        calls for array code) and the sparse engine runs it as it is; the
+        compiled dense engine runs it converted to a scalar tape
+        (:meth:`~continuation.arraytape.ArrayTape.to_tape`, the same function).
+        ``"auto"`` (default): ``"array"`` where the sparse engine may run
+        (``jacobian="sparse"``, or ``"auto"`` with ``n >= 200``), falling back
+        to ``"scalar"`` when the residual uses a function the array tape does
+        not support; else ``"scalar"`` (small problems such as the 3-US are
+        traced as before). :attr:`tape_kind` records the choice.
 
     Notes
     -----
@@ -148,10 +164,13 @@ class Problem:
     """
 
     def __init__(self, residual, n, *, lam_name="lam", state_names=None, params=None, name=None,
-                 periods=None, jacobian="auto", _tape=None):
+                 periods=None, jacobian="auto", tape="auto", _tape=None):
         if jacobian not in JACOBIAN_MODES:
             raise InputError(f"`jacobian` must be one of {', '.join(map(repr, JACOBIAN_MODES))}, "
                              f"got {jacobian!r}")
+        if not isinstance(tape, str) or tape not in TAPE_KINDS:
+            raise InputError(f"`tape` must be one of {', '.join(map(repr, TAPE_KINDS))}, "
+                             f"got {tape!r}")
         if not callable(residual):
             raise InputTypeError(f"`residual` must be callable, got {type(residual).__name__}")
         self.n = _check_int("n", n, 1)
@@ -179,15 +198,21 @@ class Problem:
             per[j] = float(p)
         self.periods = per
         if _tape is None:  # (a ready tape is passed by derived problems that patch constants)
-            func = self.func
-            tape = trace(func, self.n + 1, call=lambda x: func(x[:-1], x[-1]))
+            kind = tape
+            if kind == "auto":
+                kind = "array" if jacobian == "sparse" or (
+                    jacobian == "auto" and self.n >= AUTO_SPARSE_MIN_N) else "scalar"
+            tape, kind = self._trace(kind, fallback=tape == "auto")
         else:
             tape = _tape
+            kind = "array" if isinstance(tape, ArrayTape) else "scalar"
         if tape.n_out != self.n:
             raise InputError(f"`residual` must return n = {self.n} values, got {tape.n_out}")
         self.tape: Tape = tape
+        self.tape_kind = kind
         self.jacobian_mode = jacobian
         self.sparse = self._choose_sparse(jacobian)
+        self._dense_tape()
 
     def _choose_sparse(self, mode) -> bool:
         """Whether the sparse engine runs this problem (the rule of ``jacobian``)."""
@@ -215,7 +240,29 @@ class Problem:
         new = copy.copy(self)
         new.jacobian_mode = jacobian
         new.sparse = new._choose_sparse(jacobian)
+        new._dense_tape()
         return new
+
+    def _dense_tape(self):
+        """The dense compiled engine runs scalar tapes: an array tape is converted
+        (:meth:`~continuation.arraytape.ArrayTape.to_tape`, the same function)."""
+        if not self.sparse and isinstance(self.tape, ArrayTape):
+            self.tape = self.tape.to_tape()
+
+    def _trace(self, kind: str, fallback: bool = False):
+        """``(tape, kind)``: the residual traced as ``kind`` (``"scalar"`` or
+        ``"array"``); with ``fallback``, into the scalar tape where the array tape
+        does not support the residual (an :class:`InputTypeError`, e.g.
+        :class:`~continuation.tape.UnsupportedFunctionError`)."""
+        func = self.func
+        if kind == "array":
+            raw = func.residual  # the user's function, on the array tracer itself
+            try:
+                return trace_array(raw, self.n + 1, call=lambda x: raw(x[:-1], x[-1])), kind
+            except InputTypeError:
+                if not fallback:
+                    raise
+        return trace(func, self.n + 1, call=lambda x: func(x[:-1], x[-1])), "scalar"
 
     def wrap(self, dU) -> np.ndarray:
         """Differences of ``U`` reduced to ``(-P/2, P/2]`` on periodic components."""
@@ -233,7 +280,8 @@ class Problem:
         return self.state_names + (self.lam_name,)
 
     def __repr__(self):
-        return f"Problem({self.name!r}, n={self.n}, lam={self.lam_name!r}, nodes={self.tape.n_nodes})"
+        nodes = getattr(self.tape, "n_nodes", "?")
+        return f"Problem({self.name!r}, n={self.n}, lam={self.lam_name!r}, nodes={nodes})"
 
     # --- evaluation ---------------------------------------------------------------
     def _U(self, u, lam):
