@@ -16,8 +16,9 @@ Three parts, each a table (ratios within the table come from this one run):
 2. **Scalar vs array style**: the same 1-D Bratu residual written as a Python loop over
    ``u[i]`` (``form="loop"``), as array code (``np.diff(np.pad(u, 1), 2)``,
    ``form="stencil"``) and with a ``scipy.sparse`` Laplacian (``u @ L.T``,
-   ``form="matrix"``): tracing time, tape nodes, time per step (monitoring on), ratio to
-   the array style.
+   ``form="matrix"``), each traced into the scalar and into the array tape
+   (``Problem(tape=...)``, unless ``--problem-kw`` fixes it): tracing time, tape nodes,
+   time per step (monitoring on), ratio to the array style on the same tape.
 3. **ANM against the first-order baseline** (``bench/first_order.py``, Keller's
    pseudo-arclength, full Newton) at matched accuracy, 1-D Bratu at ``n = --fo-n``, from
    ``(0, 0)`` through the fold and along the upper branch until ``max u`` exceeds
@@ -165,23 +166,28 @@ def per_step_table(kind: str, sizes, kw: dict, steps: int, rounds: int) -> tuple
 
 # --- part 2: scalar vs array style ---------------------------------------------------------
 def style_table(sizes, kw: dict, steps: int, rounds: int) -> str:
-    lines = ["| n | style | tape nodes | trace [s] | step [ms] | step / array style |",
-             "|---|---|---|---|---|---|"]
+    tapes = [kw["tape"]] if "tape" in kw else ["scalar", "array"]
+    base_kw = {k: v for k, v in kw.items() if k != "tape"}
+    lines = ["| n | style | tape | tape nodes | trace [s] | step [ms] | step / array style "
+             "on the same tape |", "|---|---|---|---|---|---|---|"]
+    names = (("stencil", "array (np.diff/np.pad)"), ("matrix", "scipy.sparse u @ L.T"),
+             ("loop", "scalar loop over u[i]"))
     for n in sizes:
-        rows = {}
-        for form in ("stencil", "matrix", "loop"):
-            t0 = time.perf_counter()
-            p = Bratu1D(n, form).problem(**kw)
-            trace = time.perf_counter() - t0
-            args = (p, np.zeros(n), 0.0, {"lam_range": (-1.0, 10.0)})
-            time_steps(*args, True, steps)
-            best = min(np.divide(*time_steps(*args, True, steps)) for _ in range(rounds))
-            rows[form] = (getattr(p.tape, "n_nodes", float("nan")), trace, best)
-        for form, name in (("stencil", "array (np.diff/np.pad)"), ("matrix", "scipy.sparse u @ L.T"),
-                           ("loop", "scalar loop over u[i]")):
-            nodes, trace, best = rows[form]
-            lines.append(f"| {n} | {name} | {nodes} | {trace:.3f} | {1e3 * best:.2f} | "
-                         f"{best / rows['stencil'][2]:.2f} |")
+        for tape in tapes:
+            rows = {}
+            for form, _ in names:
+                t0 = time.perf_counter()
+                p = Bratu1D(n, form).problem(tape=tape, **base_kw)
+                trace = time.perf_counter() - t0
+                args = (p, np.zeros(n), 0.0, {"lam_range": (-1.0, 10.0)})
+                time_steps(*args, True, steps)
+                best = min(np.divide(*time_steps(*args, True, steps)) for _ in range(rounds))
+                nodes = getattr(p.tape, "n_nodes", None)
+                rows[form] = ("-" if nodes is None else nodes, trace, best)
+            for form, name in names:
+                nodes, trace, best = rows[form]
+                lines.append(f"| {n} | {name} | {tape} | {nodes} | {trace:.3f} | {1e3 * best:.2f} | "
+                             f"{best / rows['stencil'][2]:.2f} |")
     return "\n".join(lines)
 
 
