@@ -62,6 +62,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMB
 
 import argparse  # noqa: E402
 import platform  # noqa: E402
+import shlex  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -358,12 +359,13 @@ def main(argv=None):
         return
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                             text=True).stdout.strip()
-    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                            ":!docs/benchmarks.md"], cwd=ROOT,  # (the file this run writes)
                            capture_output=True, text=True).stdout.strip()
     cpu = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo")
                 if ln.startswith("model name")), platform.processor())
-    cmd = " ".join(["python bench/bench_scale.py"] + [a for a in (argv or sys.argv[1:])
-                                                         if a != "--no-write"])
+    cmd = shlex.join(["python", "bench/bench_scale.py"] + [a for a in (argv or sys.argv[1:])
+                                                            if a != "--no-write"])
     block = "\n".join([
         begin,
         f"## The engine at scale: Bratu 1-D and 2-D, the beam, ANM vs first order (issue 10){tag}",
