@@ -3,7 +3,8 @@ and the energy form (tridiagonal) on a post-buckled branch against the elastica.
 
 The two forms are the same discrete equations written differently (their consecutive
 differences, ``tests/test_models_beam.py``), so along the branch from ``P = 1.1 P_E``
-their states at given loads agree to rounding; the tip deflection approaches the
+their states at given loads agree to rounding (``1e-13 N^2``: the refinement's residual
+tolerance times the condition of the Jacobian); the tip deflection approaches the
 elastica's closed form (:meth:`Beam.elastica`, elliptic integrals) at second order in
 ``1 / N``: the test asserts the error at ``N`` against ``N / 2`` (ratio 4 within 2 %)
 and ``error x N^2 <= 0.7`` (the bound of ``tests/test_models_beam.py``).
@@ -53,13 +54,16 @@ def deflection_error(b: Beam, states) -> float:
 def check(N: int, engine: str):
     b, energy = branch_states(N, "energy", engine)
     _, moment = branch_states(N, "moment", engine)
-    assert np.max(np.abs(energy - moment)) <= 1e-9  # the same discrete solutions
+    # the same discrete solutions, each refined by Newton to |R| <= 1e-13: they agree to that
+    # times the Jacobian's condition (~ N^2; measured 1.7e-8 at N = 1000)
+    tol = 1e-13 * N * N
+    assert np.max(np.abs(energy - moment)) <= tol
     assert np.all(energy[:, -1] > 0)  # the positive branch
     e_half = deflection_error(*branch_states(N // 2, "energy", engine))
     e = deflection_error(b, energy)
     assert abs(e_half / e / 4.0 - 1.0) <= 0.02, (e_half, e)
     assert e * N * N <= 0.7
-    assert abs(deflection_error(b, moment) - e) <= 1e-9
+    assert abs(deflection_error(b, moment) - e) <= tol
 
 
 @pytest.mark.parametrize("engine", ENGINES)
