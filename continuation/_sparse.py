@@ -21,18 +21,28 @@ it runs on any tape kind implementing them (the scalar
 ``n_in, n_out``, ``jac_pattern() -> (indptr, indices)`` (CSR of ``d out / d
 in``, sorted columns, cached), ``values(x)``, ``jacobian_sparse(x) -> (r,
 data)``, ``series(coeffs)`` and ``sweep(K)`` with ``begin(U0) -> (r, data)``,
-``rhs(k) -> w``, ``set_input(k, Uk)``, ``domain_error(status)``. A
-:class:`~continuation.errors.TaylorDomainError` raised by them may carry the
-failing node as attribute ``node`` (then reported as the status, as the dense
-kernels do); no further method is needed.
+``rhs(k) -> w``, ``set_input(k, Uk)`` (the protocol of issue 10). The workspace
+expects ``begin`` and ``rhs`` to *raise*
+:class:`~continuation.errors.TaylorDomainError` on a domain error (it never
+calls ``sweep.domain_error``); the error may carry the failing node as
+attribute ``node`` (then reported as the status ``>= 0``, as the dense kernels
+do; else the status is 0 and :meth:`_SparseWorkspace.domain_error` returns
+the error itself). ``begin`` must also report a value or gradient that is not
+finite (the scalar tape's does, as the dense ``anm_series``). No further
+method is needed; the workspace caches its :class:`BorderedPattern` in the
+tape's ``__dict__`` when it has one.
 
-Column ordering
----------------
+Column ordering and the border row
+----------------------------------
 ``permc_spec`` of SuperLU: :data:`PERMC_SPEC` (``"COLAMD"``), measured against
-``"MMD_AT_PLUS_A"`` on the banded Bratu problem in ``bench/bench_sparse.py``
-(``--orderings``). The diagonal pivot threshold :data:`DIAG_PIVOT_THRESH` keeps
-the dense border row from being chosen as an early pivot (it would fill the
-factors); partial pivoting takes over where the diagonal entry is too small.
+``"MMD_AT_PLUS_A"`` and ``"NATURAL"`` on the bordered Bratu matrix in
+``bench/bench_sparse.py`` (n = 10,000: the same fill, MMD_AT_PLUS_A 13 times
+slower, NATURAL 0.8 times COLAMD's time on that naturally ordered band; COLAMD
+kept as the general choice). ``MMD_ATA`` is unusable here: the dense border
+row makes ``A^T A`` dense. The border row enters the factorisation scaled
+(:class:`BorderedLU`): at full size partial pivoting picks it early and the
+factors fill (27 million entries instead of 60,000 at n = 10,000, 290 times
+the time, same bench).
 """
 
 from __future__ import annotations
@@ -320,9 +330,9 @@ class _SparseWorkspace(_Workspace):
     def row_norms_logsum(self) -> float:
         """``sum_i log max(|row_i|, 1e-300)`` of the bordered matrix of the last series."""
         ptr = self.pattern.J_indptr
-        sq = np.add.reduceat(self.data * self.data, ptr[:-1]) if self.data.size else \
-            np.zeros(self.m - 1)
-        sq = np.where(np.diff(ptr) > 0, sq, 0.0)
+        n = self.m - 1
+        sq = np.bincount(np.repeat(np.arange(n), np.diff(ptr)), weights=self.data * self.data,
+                         minlength=n)
         rows = np.sqrt(np.append(sq, float(np.dot(self.border, self.border))))
         return float(np.sum(np.log(np.maximum(rows, 1e-300))))
 
@@ -466,6 +476,9 @@ class _SparseWorkspace(_Workspace):
 #: Pseudo-random bordering rows tried by :func:`null_vector` after ``e_lam`` (fixed seed).
 NULL_VECTOR_TRIES = 3
 NULL_VECTOR_SEED = 20261215
+#: ...until a bordered matrix has an rcond (smallest pivot over largest entry) of at
+#: least this; else the best conditioned one tried is used.
+NULL_VECTOR_RCOND = 1e-8
 
 
 def null_vector(problem, U) -> np.ndarray:
@@ -473,8 +486,9 @@ def null_vector(problem, U) -> np.ndarray:
 
     Solves ``[J; c^T] t = e_(n+1)`` (then ``J t = 0``) with ``c = e_lam`` (the
     bordered matrix is then ``R_u`` bordered: regular away from folds) or, where
-    that matrix is singular, a fixed pseudo-random unit ``c`` (regular unless
-    ``c`` is orthogonal to the null vector or ``J`` loses rank). Not oriented.
+    that matrix is ill-conditioned (a fold), fixed pseudo-random unit ``c``
+    (regular unless ``c`` is orthogonal to the null vector or ``J`` loses rank), the
+    best conditioned of them; one step of iterative refinement. Not oriented.
 
     Raises
     ------
@@ -492,6 +506,7 @@ def null_vector(problem, U) -> np.ndarray:
     e[-1] = 1.0
     rng = np.random.default_rng(NULL_VECTOR_SEED)
     c = e.copy()
+    best = None
     for attempt in range(NULL_VECTOR_TRIES + 1):
         if attempt:
             c = rng.standard_normal(m)
@@ -499,11 +514,18 @@ def null_vector(problem, U) -> np.ndarray:
         lu, rc = factor_bordered(bp, data, c)
         if lu is None or rc < RCOND_SINGULAR:
             continue
+        if best is None or rc > best[1]:
+            best = (lu, rc, c)
+        if rc >= NULL_VECTOR_RCOND:
+            break
+    if best is not None:
+        lu, rc, c = best
         x = lu.solve(e)
+        J = bp.jacobian(data)
+        x -= lu.solve(np.append(J @ x, c @ x - 1.0))  # one step of iterative refinement
         nrm = float(np.linalg.norm(x))
-        if not (np.isfinite(nrm) and nrm > 0):
-            continue
-        return x / nrm
+        if np.isfinite(nrm) and nrm > 0:
+            return x / nrm
     res = float(np.max(np.abs(r))) if r.size else 0.0
     raise SingularJacobianError("null vector of the Jacobian", res, 0, 0.0,
                                 reason="stopped: every bordered matrix [J; c^T] is singular "
