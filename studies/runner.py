@@ -11,23 +11,32 @@ the others:
 * ``backend=ADDRESS`` (``"tcp://host:8786"``): on the running Dask scheduler at
   that address (its workers need the same flexkin installed).
 
-Workers only compute: each task returns its result as JSON, and this process --
-the only writer -- stores it in its own transaction as soon as it arrives, so
-finished work is never lost. A study killed at any moment (SIGKILL included)
-and run again recomputes only what the store does not hold; ``run.json`` says
-how many rows were computed and how many came from the store.
+Workers only compute: a Dask task evaluates a chunk of designs (several per task,
+so that the scheduler's round trip is paid once per chunk: :func:`chunk_sizes`,
+guided self-scheduling, large chunks first and single designs at the end) and
+sends each design's result to this process as soon as it is finished (a Dask
+event); this process -- the only writer -- stores it in its own transaction as
+soon as it arrives, so finished work is never lost. A study killed at any moment
+(SIGKILL included) and run again recomputes only what the store does not hold;
+``run.json`` says how many rows were computed and how many came from the store.
+Every worker is warmed once as it starts (a worker plugin: the evaluator imported,
+its compiled kernels loaded; timed in ``startup_seconds``), runs one thread, and
+has the thread-count variables of :data:`THREAD_VARS` set to 1 (``run.json``'s
+``workers`` records what each worker runs with). Designs and settings are small
+(a few hundred bytes pickled), so they go with their tasks.
 
 Failures: an exception inside an evaluation is stored as a ``"failed"`` row
 with its message and traceback and counted in ``failed`` (``on_error=
 "continue"``, the default), or stops the study (``on_error="abort"``,
 :class:`StudyAborted`); either way the other finished rows are kept. Failed
 rows in the store are taken as they are unless ``retry_failed=True``. A worker
-process lost mid-run costs only its running task: the scheduler runs it again
-elsewhere, up to ``allowed_failures`` times (a task that kills every worker it
-runs on is then stored as failed, with Dask's ``KilledWorker`` message). The local
-cluster's scheduler gives a worker one task at a time (``worker-saturation`` 1.0),
-so that a lost worker counts against its running task only; a running scheduler
-(``backend=ADDRESS``) keeps its own settings.
+process lost mid-run costs at most its chunk's unfinished designs (the finished
+ones are stored already): they are submitted again, the design that was running
+alone in its task, and a design lost with its worker more than
+``allowed_failures`` times is stored as failed with Dask's ``KilledWorker``
+message. The local cluster's scheduler gives a worker one task at a time
+(``worker-saturation`` 1.0), so that a lost worker holds only its running chunk;
+a running scheduler (``backend=ADDRESS``) keeps its own settings.
 ``KeyboardInterrupt`` cancels the remaining tasks, closes the cluster, records
 the run as interrupted and is raised again (the command line exits 130).
 """
@@ -44,7 +53,8 @@ from pathlib import Path as FsPath
 
 from ..errors import FlexkinError, InputError, InputTypeError
 
-__all__ = ["StudyAborted", "evaluate_task", "run_study", "warm_worker", "BACKENDS"]
+__all__ = ["StudyAborted", "evaluate_task", "evaluate_chunk", "chunk_sizes", "run_study",
+           "warm_worker", "worker_threads", "BACKENDS", "CHUNK_MAX", "THREAD_VARS"]
 
 logger = logging.getLogger(__name__)
 
@@ -168,7 +178,7 @@ def _write_json(file: FsPath, obj: dict) -> None:
 def run_study(study, out, *, backend: str = "local", n_workers: int = 2,
               progress: bool = True, on_error: str = "continue", retry_failed: bool = False,
               allowed_failures: int = 3, export: bool = True, evaluate=None,
-              key=None) -> dict:
+              key=None, chunk_size: int | None = None) -> dict:
     """Run ``study`` into the directory ``out``; returns the run summary (``run.json``).
 
     Parameters
@@ -193,12 +203,18 @@ def run_study(study, out, *, backend: str = "local", n_workers: int = 2,
         Recompute the evaluations stored as failed (by default they are taken
         from the store, still failed).
     allowed_failures : int, default 3
-        How many times a task may be on a worker that dies before Dask gives up
-        on it (``distributed.scheduler.allowed-failures``; local cluster only:
-        a running scheduler keeps its own setting).
+        How many times an evaluation may be lost with the worker running it before
+        it is stored as failed (``KilledWorker``). On the local cluster the driver
+        counts (the scheduler's own ``allowed-failures`` is 0); a running scheduler
+        keeps its own setting for the tasks it reruns, and the driver counts on top.
     export : bool, default True
         Write the tables, figures and ``report.md`` (:func:`studies.export.export`)
         after the run.
+    chunk_size : int, optional
+        Designs per Dask task, an integer in [1, 1000]; default: automatic
+        (:func:`chunk_sizes`: guided self-scheduling, at most :data:`CHUNK_MAX`
+        designs, single designs at the end). Each design's result is stored as soon
+        as it is finished, whatever the chunk; ignored serially.
     evaluate, key : callable, optional
         ``evaluate(design, settings) -> DesignResult`` and ``key(design, settings)
         -> str`` (default: :func:`~flexkin.design.evaluation.evaluate_design` and
@@ -216,7 +232,9 @@ def run_study(study, out, *, backend: str = "local", n_workers: int = 2,
         times), ``store_seconds`` (time spent writing
         the store), ``startup_seconds`` (Dask: starting or reaching the cluster
         and loading the evaluator and its compiled kernels in every worker; 0
-        serial), ``backend``, ``n_workers``, ``study``, ``source_sha256``,
+        serial), ``shutdown_seconds`` (Dask: closing the client and the cluster),
+        ``tasks`` (Dask tasks submitted), ``workers`` (Dask: per worker at the start,
+        :func:`worker_threads`: its threads and thread-count variables), ``backend``, ``n_workers``, ``study``, ``source_sha256``,
         ``flexkin_version``, ``started``, ``ended``, ``status``, ``failures``
         (key and first error line of each failed row), ``angle_factors`` (the
         factors whose values are angles, in radians in the tables).
@@ -238,6 +256,11 @@ def run_study(study, out, *, backend: str = "local", n_workers: int = 2,
     if isinstance(n_workers, bool) or not isinstance(n_workers, int) or \
             not 1 <= n_workers <= 64:
         raise InputError(f"`n_workers` must be an integer in [1, 64], got {n_workers!r}")
+    if chunk_size is not None and (isinstance(chunk_size, bool) or
+                                   not isinstance(chunk_size, int) or
+                                   not 1 <= chunk_size <= 1000):
+        raise InputError(f"`chunk_size` must be None (automatic) or an integer in "
+                         f"[1, 1000], got {chunk_size!r}")
     if on_error not in ON_ERROR:
         raise InputError(f"`on_error` must be one of {', '.join(ON_ERROR)}, got {on_error!r}")
     if isinstance(allowed_failures, bool) or not isinstance(allowed_failures, int) or \
@@ -280,7 +303,8 @@ def run_study(study, out, *, backend: str = "local", n_workers: int = 2,
             "rows": len(unique), "designs": len(designs), "computed": 0,
             "from_store": n_from_store, "failed": len(failed_keys), "seconds": 0.0,
             "evaluation_seconds": 0.0, "evaluation_cpu_seconds": 0.0,
-            "store_seconds": 0.0, "startup_seconds": 0.0,
+            "store_seconds": 0.0, "startup_seconds": 0.0, "shutdown_seconds": 0.0,
+            "tasks": None, "workers": None,
             "backend": backend,
             "n_workers": n_workers if backend == "local" else (1 if backend == "serial"
                                                                else None),
@@ -327,9 +351,13 @@ def run_study(study, out, *, backend: str = "local", n_workers: int = 2,
                     try:
                         summary["n_workers"] = _run_dask(
                             backend, n_workers, allowed_failures, todo, unique, settings,
-                            evaluate, record, startup, warm=evaluate is None)
+                            evaluate, record, startup, warm=evaluate is None,
+                            chunk_size=chunk_size)
                     finally:
                         summary["startup_seconds"] = startup.get("seconds")
+                        summary["shutdown_seconds"] = startup.get("shutdown_seconds")
+                        summary["tasks"] = startup.get("tasks")
+                        summary["workers"] = startup.get("workers")
             if getattr(study, "refine", None) is not None:
                 from .refine import refine_study
                 summary["refine"] = refine_study(study, store, evaluate=evaluate)
@@ -372,31 +400,194 @@ def _failures(store, keys) -> list[dict]:
 
 def warm_worker() -> None:
     """Import the evaluator and load the compiled kernels in a worker (run on every
-    worker before the first task, so that the start-up is timed apart)."""
+    worker before its first task, so that the start-up is timed apart)."""
     from ..design import evaluation  # noqa: F401
     from .cli import load_kernels
     load_kernels(lambda message: None)
 
 
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+               "NUMBA_NUM_THREADS")
+"""The thread-count variables set to 1 in the local cluster's worker processes (each
+worker has one core: a threaded BLAS or numba pool in it would oversubscribe the cores)."""
+
+
+def worker_threads(dask_worker=None) -> dict:
+    """What a worker process runs its evaluations with: its pid, its Dask threads, the
+    thread-count variables of :data:`THREAD_VARS`, numba's thread count and the threads
+    of the native thread pools (``threadpoolctl``, when installed).
+
+    Parameters
+    ----------
+    dask_worker : distributed.Worker, optional
+        The worker (``Client.run`` passes it); default: the worker running this task,
+        if any.
+
+    Returns
+    -------
+    dict
+        ``{"pid", "nthreads", "env": {VAR: value or None}, "numba_threads",
+        "threadpools": [{"api", "num_threads"}, ...] or None}``.
+    """
+    nthreads = None
+    try:
+        if dask_worker is None:
+            from distributed import get_worker
+            dask_worker = get_worker()
+        nthreads = int(dask_worker.state.nthreads)
+    except (ImportError, ValueError, AttributeError):
+        pass
+    numba_threads = None
+    try:
+        import numba
+        numba_threads = int(numba.config.NUMBA_NUM_THREADS)
+    except ImportError:
+        pass
+    pools = None
+    try:
+        from threadpoolctl import threadpool_info
+        pools = [{"api": p.get("internal_api"), "num_threads": p.get("num_threads")}
+                 for p in threadpool_info()]
+    except ImportError:
+        pass
+    return {"pid": os.getpid(), "nthreads": nthreads,
+            "env": {v: os.environ.get(v) for v in THREAD_VARS},
+            "numba_threads": numba_threads, "threadpools": pools}
+
+
+def evaluate_chunk(items, settings, evaluate=None, topic=None) -> list:
+    """Evaluate the designs of one task (in a worker) one after the other.
+
+    Parameters
+    ----------
+    items : list of (str, Design)
+        The designs of the chunk with their keys, in order.
+    settings, evaluate
+        As :func:`evaluate_task`.
+    topic : str, optional
+        Each result is sent to the driver as soon as it is finished, as a Dask event
+        ``{"key", "result"}`` on this topic (``Worker.log_event``), so that the driver
+        stores it at once and a worker lost mid-chunk costs only the chunk's unfinished
+        designs.
+
+    Returns
+    -------
+    list of (str, dict)
+        ``(key, evaluate_task result)`` for every design of the chunk, in order (the
+        driver takes those it has not had as events).
+    """
+    worker = None
+    if topic is not None:
+        try:
+            from distributed import get_worker
+            worker = get_worker()
+        except (ImportError, ValueError):
+            worker = None
+    out = []
+    for k, design in items:
+        res = evaluate_task(design, settings, evaluate)
+        if worker is not None:
+            worker.log_event(topic, {"key": k, "result": res})
+        out.append((k, res))
+    return out
+
+
+CHUNK_MAX = 8
+"""The largest number of designs the automatic chunking puts into one Dask task."""
+
+
+def chunk_sizes(n: int, n_workers: int, chunk_size: int | None = None) -> list[int]:
+    """How ``n`` designs are cut into Dask tasks for ``n_workers`` workers.
+
+    With ``chunk_size`` every task but the last has that many designs. Without it
+    (automatic), guided self-scheduling: each task takes ``ceil(R / (2 n_workers))``
+    of the ``R`` designs still unassigned, at most :data:`CHUNK_MAX` -- large tasks
+    first (few scheduler round trips), single designs at the end (no worker waits
+    long for the last one).
+
+    Parameters
+    ----------
+    n : int
+        Designs to compute (>= 0).
+    n_workers : int
+        Workers (>= 1).
+    chunk_size : int, optional
+        Designs per task, an integer in [1, 1000].
+
+    Returns
+    -------
+    list of int
+        The task sizes in submission order (their sum is ``n``).
+    """
+    if chunk_size is not None:
+        return [min(chunk_size, n - i) for i in range(0, n, chunk_size)]
+    sizes, left = [], n
+    while left > 0:
+        c = max(1, min(CHUNK_MAX, -(-left // (2 * max(1, n_workers)))))
+        sizes.append(c)
+        left -= c
+    return sizes
+
+
 def _run_dask(backend, n_workers, allowed_failures, todo, unique, settings, evaluate,
-              record, startup, warm=True) -> int | None:
+              record, startup, warm=True, chunk_size=None) -> int | None:
     """Compute ``todo`` on Dask, calling ``record(key, result)`` as each finishes;
-    ``startup["seconds"]``: the time to start (or reach) the cluster and warm its
-    workers.
+    ``startup`` gets ``seconds`` (starting or reaching the cluster and warming its
+    workers), ``shutdown_seconds``, ``tasks`` (Dask tasks submitted, resubmissions
+    included) and ``workers`` (:func:`worker_threads` of each worker at the start).
+
+    The designs go out in chunks (:func:`chunk_sizes`); every design's result comes
+    back as an event as soon as it is finished. A chunk lost with its worker: its
+    finished designs are stored already, its running design (the first not yet
+    returned) is counted as lost once, and the chunk's unfinished designs are
+    submitted again, the lost one alone in its task; a design lost more than
+    ``allowed_failures`` times is stored as failed (``KilledWorker``). On the local
+    cluster the scheduler itself does not retry (``allowed-failures`` 0: the driver
+    counts); a running scheduler keeps its own setting (a chunk it reruns recomputes
+    its finished designs, which are stored once).
 
     Returns the number of workers used."""
+    import queue
+    import uuid
+
     import dask
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import Client, LocalCluster
 
     cluster = None
     client = None
     futures = {}
     t_start = time.perf_counter()
-    # worker-saturation 1.0: a worker holds exactly as many tasks as it has threads (the
-    # default 1.1 sends it one more, queued), so that a worker lost mid-run counts against
-    # its running task only, not against a task merely waiting on it
-    with dask.config.set({"distributed.scheduler.allowed-failures": allowed_failures,
-                          "distributed.scheduler.worker-saturation": 1.0}):
+    topic = f"flexkin-results-{uuid.uuid4().hex}"
+    events: queue.Queue = queue.Queue()
+    done: set = set()
+    lost: dict = {}
+    config = {"distributed.scheduler.worker-saturation": 1.0}
+    if backend == "local":
+        # worker-saturation 1.0: a worker holds exactly as many tasks as it has threads
+        # (the default 1.1 sends it one more, queued), so that a lost worker counts against
+        # its running task only. allowed-failures 0: a lost chunk comes back at once and
+        # the driver resubmits its unfinished designs (counting the running one)
+        environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {})
+        environ.update({var: 1 for var in THREAD_VARS})
+        config.update({"distributed.scheduler.allowed-failures": 0,
+                       "distributed.nanny.pre-spawn-environ": environ})
+    tasks = 0
+
+    def submit(items):
+        nonlocal tasks
+        fut = client.submit(evaluate_chunk, items, settings, evaluate, topic,
+                            key=f"flexkin-evaluation-{uuid.uuid4().hex}", pure=False)
+        futures[fut.key] = (items, fut)
+        fut.add_done_callback(lambda f: events.put(("task", f.key)))
+        tasks += 1
+
+    def take(k, res):
+        if k in done:
+            return
+        done.add(k)
+        record(k, res)
+
+    with dask.config.set(config):
         try:
             if backend == "local":
                 cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1,
@@ -411,32 +602,65 @@ def _run_dask(backend, n_workers, allowed_failures, todo, unique, settings, eval
                                      f"{e}") from None
             n_used = len(client.scheduler_info().get("workers", {})) or None
             if warm:
-                client.run(warm_worker)
+                from ._dask import WarmPlugin
+                client.register_plugin(WarmPlugin(), name=WarmPlugin.name)
+            startup["workers"] = sorted(client.run(worker_threads).values(),
+                                        key=lambda w: w["pid"])
+            client.subscribe_topic(topic, lambda event: events.put(("design", event[1])))
             startup["seconds"] = time.perf_counter() - t_start
-            for k in todo:
-                fut = client.submit(evaluate_task, unique[k], settings, evaluate,
-                                    key=f"flexkin-evaluation-{k}", pure=False)
-                futures[fut.key] = (k, fut)
-            for fut in as_completed([f for _, f in futures.values()]):
-                k = futures[fut.key][0]
+            items = [(k, unique[k]) for k in todo]
+            i = 0
+            for size in chunk_sizes(len(items), n_used or n_workers, chunk_size):
+                submit(items[i:i + size])
+                i += size
+            while futures:
                 try:
-                    res = fut.result()
-                except Exception as e:  # noqa: BLE001  (KilledWorker, a lost task)
-                    msg = " ".join(str(e).split())
-                    res = {"status": "failed", "seconds": 0.0,
-                           "error": f"{type(e).__name__}: {msg} (the task was lost by its "
-                                    f"worker {allowed_failures + 1} times, or cancelled)"}
-                del futures[fut.key]
+                    kind, payload = events.get(timeout=0.5)
+                except queue.Empty:
+                    continue
+                if kind == "design":
+                    take(payload["key"], payload["result"])
+                    continue
+                if payload not in futures:
+                    continue
+                chunk, fut = futures.pop(payload)
+                try:
+                    results = fut.result()
+                except Exception as e:  # noqa: BLE001  (KilledWorker: a lost chunk)
+                    fut.release()
+                    left = [(k, d) for k, d in chunk if k not in done]
+                    if not left:
+                        continue
+                    (k0, d0), rest = left[0], left[1:]
+                    lost[k0] = lost.get(k0, 0) + 1
+                    if lost[k0] > allowed_failures:
+                        msg = " ".join(str(e).split())
+                        take(k0, {"status": "failed", "seconds": 0.0, "cpu_seconds": 0.0,
+                                  "error": f"{type(e).__name__}: {msg} (the evaluation was "
+                                           f"lost with its worker {lost[k0]} times)"})
+                    else:
+                        submit([(k0, d0)])
+                    if rest:
+                        submit(rest)
+                    continue
                 fut.release()
-                record(k, res)
+                for k, res in results:
+                    take(k, res)
             return n_used
         finally:
+            t_stop = time.perf_counter()
             if client is not None:
                 if futures:
                     try:
                         client.cancel([f for _, f in futures.values()])
                     except Exception:  # noqa: BLE001  (closing down anyway)
                         pass
+                try:
+                    client.unsubscribe_topic(topic)
+                except Exception:  # noqa: BLE001  (closing down anyway)
+                    pass
                 client.close()
             if cluster is not None:
                 cluster.close()
+            startup["tasks"] = tasks
+            startup["shutdown_seconds"] = time.perf_counter() - t_stop

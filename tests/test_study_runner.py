@@ -13,7 +13,8 @@ import pytest
 
 import _study_doubles as D
 from flexkin.errors import InputError
-from flexkin.studies.runner import StudyAborted, run_study
+from flexkin.studies.runner import (CHUNK_MAX, THREAD_VARS, StudyAborted, chunk_sizes,
+                                     run_study)
 from flexkin.studies.store import Store
 
 
@@ -129,6 +130,14 @@ def test_local_cluster_gives_the_serial_table(tmp_path):
     _run(D.Study(xs, fail_at=(4.0,)), tmp_path / "serial")
     s = _run(D.Study(xs, fail_at=(4.0,)), tmp_path / "local", backend="local", n_workers=2)
     assert (s["computed"], s["failed"], s["n_workers"]) == (6, 1, 2)
+    # chunks of 2, 1, 1, 1, 1 (guided: ceil(6/4), ceil(4/4), ...): 5 tasks for 6 designs
+    assert s["tasks"] == len(chunk_sizes(6, 2)) == 5
+    # every worker runs one thread, with the thread-count variables at 1
+    assert len(s["workers"]) == 2
+    for w in s["workers"]:
+        assert w["nthreads"] == 1, w
+        assert all(w["env"][v] == "1" for v in THREAD_VARS), w
+        assert w["numba_threads"] == 1, w
     for name in ("results.csv", "ranking.csv", "results.md", "results.tex"):
         assert (tmp_path / "serial" / name).read_bytes() == \
             (tmp_path / "local" / name).read_bytes(), name
@@ -203,3 +212,46 @@ def test_a_task_that_kills_every_worker_is_stored_as_failed(tmp_path):
     assert (s["rows"], s["computed"], s["failed"]) == (4, 4, 1)
     assert "KilledWorker" in s["failures"][0]["error"]
     assert _table(tmp_path) == _expected(xs, fail_at=(-1.0,))
+
+
+@pytest.mark.parametrize("n, w", [(0, 2), (1, 2), (6, 2), (16, 2), (100, 2), (1000, 3), (7, 1)])
+def test_chunk_sizes_cover_the_designs_largest_first_single_at_the_end(n, w):
+    sizes = chunk_sizes(n, w)
+    assert sum(sizes) == n and all(1 <= c <= CHUNK_MAX for c in sizes)
+    assert sizes == sorted(sizes, reverse=True)
+    left = n
+    for c in sizes:                 # each takes ceil(left / (2 w)) of those left, capped
+        assert c == min(CHUNK_MAX, -(-left // (2 * w)))
+        left -= c
+    if n:
+        assert sizes[-1] == 1                      # no worker waits on a large last chunk
+    assert chunk_sizes(7, 2, chunk_size=3) == [3, 3, 1]
+
+
+def test_bad_chunk_size(tmp_path):
+    with pytest.raises(InputError, match=r"`chunk_size` must be None \(automatic\) or an "
+                                         r"integer in \[1, 1000\], got 0"):
+        _run(D.Study((1.0,)), tmp_path / "o", chunk_size=0)
+
+
+def test_a_chunk_stores_each_design_as_it_finishes(tmp_path):
+    """One task of 4 designs on one worker: the first rows are in the store while the
+    chunk is still running (each result comes back as an event), not all at its end."""
+    xs = (1.0, 2.0, 3.0, 4.0)
+    study = D.Study(xs, delay=0.6)
+    out = tmp_path / "one_chunk"
+    result = {}
+    t = threading.Thread(target=lambda: result.update(
+        _run(study, out, backend="local", n_workers=1, chunk_size=4)))
+    t.start()
+    seen = set()
+    t0 = time.monotonic()
+    while t.is_alive() and time.monotonic() - t0 < 120:
+        if (out / "store.sqlite").exists():
+            with Store(out) as st:
+                seen.add(len(st))
+        time.sleep(0.05)
+    t.join(120)
+    assert result["tasks"] == 1 and result["computed"] == 4
+    assert {1, 2, 3} <= seen, seen          # rows 1, 2 and 3 stored before the chunk ended
+    assert _table(out) == _expected(xs)
