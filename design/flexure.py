@@ -1080,12 +1080,41 @@ def _diagnose(options, c, k_lo, k_hi, data=None):
 
 
 # --- figure ---------------------------------------------------------------------------------
+def _stored_view(rec: dict):
+    """What :func:`plot_flexure` shows, from the JSON record of a sizing (as
+    :mod:`flexkin.studies.optimise_run` writes and stores it)."""
+    from types import SimpleNamespace
+
+    try:
+        joints = tuple(rec["k"])
+        act = [a.strip() for a in str(rec["actuation"]).split(",")]
+        return SimpleNamespace(
+            joints=joints, k=np.array([rec["k"][j] for j in joints], float),
+            k_lo=np.array([rec["k_lo"][j] for j in joints], float),
+            k_hi=np.array([rec["k_hi"][j] for j in joints], float),
+            lam=np.asarray(rec["lam"], float),
+            effort=np.asarray(rec["efforts"], float).reshape(len(rec["lam"]), -1),
+            effort_curve=np.asarray(rec["effort_curve"], float),
+            peak_effort=float(rec["peak_effort"]), stiffness=float(rec["stiffness"]),
+            options=FlexureOptions.from_dict(rec["options"], "result.options"),
+            data=SimpleNamespace(lam_name=str(rec["lam_name"]),
+                                 actuated=[joints.index(a) for a in act if a in joints]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"`result` is not the record of a flexure sizing ({exc!r} missing or "
+                         f"malformed)") from None
+
+
 def plot_flexure(result: FlexureResult, path=None):
     """Effort against ``lam`` over the stroke, and the stiffnesses with their bounds.
 
     Parameters
     ----------
-    result : FlexureResult
+    result : FlexureResult or dict
+        A sizing, or its JSON record as :mod:`flexkin.studies.optimise_run` writes and
+        stores it (``k``, ``k_lo``, ``k_hi`` per joint, ``lam``, ``efforts``,
+        ``effort_curve``, ``peak_effort``, ``stiffness``, ``options``, ``lam_name``,
+        ``actuation``): a sizing taken from a study's store is drawn without being
+        computed again.
     path : str or os.PathLike, optional
         Save the figure there (format from the suffix).
 
@@ -1098,8 +1127,11 @@ def plot_flexure(result: FlexureResult, path=None):
         matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    if not isinstance(result, FlexureResult):
-        raise InputTypeError(f"`result` must be a FlexureResult, got {type(result).__name__}")
+    if isinstance(result, dict):
+        result = _stored_view(result)
+    elif not isinstance(result, FlexureResult):
+        raise InputTypeError(f"`result` must be a FlexureResult or the record of one (a "
+                             f"dict), got {type(result).__name__}")
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
     lam_name = result.data.lam_name
     q = result.effort.shape[1]

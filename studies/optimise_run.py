@@ -4,8 +4,11 @@ r"""A study's ``[optimise]`` block end to end: NLopt, then flexure sizing of eac
 study's store (one NLopt run per combination of the non-optimised factors and per
 actuation choice, ranked per combination; every evaluation stored under its
 content hash, so a resumed call takes them all from the store), then, when the
-study has a ``[flexure]`` table, sizes the flexure hinges of every feasible
-optimum with :func:`flexkin.design.flexure.size_flexures`, and writes into ``out``:
+study has a ``[flexure]`` table, sizes the flexure hinges of the optima its
+``apply_to`` names (``"best"``, the default: the best-ranked feasible optimum of
+each combination of the other factors, ties included; ``"all"``: every feasible
+optimum, one per actuation choice and combination) with
+:func:`flexkin.design.flexure.size_flexures`, and writes into ``out``:
 
 * ``optimise.json`` -- per run: the algorithm, NLopt's result code in words,
   the optimum ``x`` (radians; angle variables also in degrees), the objective
@@ -22,6 +25,29 @@ optimum with :func:`flexkin.design.flexure.size_flexures`, and writes into ``out
   flexure sizing (removed when there is none, so that a stale figure never
   describes another optimum).
 
+Why ``"best"`` is the default
+----------------------------
+The actuation choices are the discrete alternatives of one design question,
+enumerated around NLopt and ranked: the answer is the rank-1 optimum, and that is
+the design a user takes to hinge sizing (the bundled ``optimise_amplification``
+sizes "the optimum"). Sizing every choice's optimum costs one sizing per choice
+(about 1.5 s each on the 3-US) for designs that lost the ranking; ``apply_to =
+"all"`` asks for it, e.g. to compare the hinges of the choices. Runs not sized get
+``flexure = {"status": "skipped", "reason": ...}``.
+
+Sizings are stored
+------------------
+Each sizing (done, or infeasible with its reason) is stored in the study's store
+(``derived`` table, kind ``"flexure"``) under :func:`flexure_key`: a content hash
+of the optimum's :func:`~flexkin.design.evaluation.design_key` (the design, the
+settings, the model source, the flexkin version), the actuation choice, the path
+index, the ``[flexure]`` table (``apply_to`` excepted) and the source of the
+sizing code (``design/flexure.py`` and this module) and the cvxpy version. A
+resumed or repeated run takes every sizing it has from there and computes none
+twice (``optimise.json``: ``flexure_computed``, ``flexure_from_store``; each
+entry's ``from_store``); a changed table, optimum or code computes it again. A
+sizing that failed numerically is not stored (it is retried).
+
 Which configuration is sized
 ----------------------------
 The flexures are sized on the configuration the optimum's metrics describe:
@@ -35,7 +61,7 @@ the stroke. A stroke the curve does not reach without a fold is reported as
 infeasible with the reason.
 
 The ``[flexure]`` table holds :class:`~flexkin.design.flexure.FlexureOptions`
-keys. Without ``stroke`` the optimum's path's ``stroke`` is used (an error if
+keys and ``apply_to``. Without ``stroke`` the optimum's path's ``stroke`` is used (an error if
 it has none); without ``work``, the optimum's working value (when it lies in
 the stroke; else the stroke's midpoint). The table is validated before any
 optimisation is run.
@@ -53,11 +79,13 @@ from pathlib import Path as FsPath
 from ..design._json import json_ready
 from ..errors import InputError, InputTypeError, NumericalError
 
-__all__ = ["run_optimise", "size_optimum", "OPTIMISE_JSON", "HISTORY_PNG", "FLEXURE_PNG"]
+__all__ = ["run_optimise", "size_optimum", "flexure_key", "OPTIMISE_JSON", "HISTORY_PNG",
+           "FLEXURE_PNG", "FLEXURE_KIND"]
 
 OPTIMISE_JSON = "optimise.json"
 HISTORY_PNG = "optimise_history.png"
 FLEXURE_PNG = "flexure.png"
+FLEXURE_KIND = "flexure"
 
 _ON_ERROR = {"raise": "raise", "abort": "raise", "infeasible": "infeasible",
              "continue": "infeasible"}
@@ -82,7 +110,7 @@ def _flexure_options(table: dict, choice, work):
     defaulting to the path's (see the module notes)."""
     from ..design.flexure import FlexureOptions
 
-    t = dict(table)
+    t = {k: v for k, v in table.items() if k != "apply_to"}
     if "stroke" not in t:
         if choice is None or choice.stroke is None:
             raise InputError("`flexure.stroke` is required (the path gives no `stroke`): the "
@@ -197,6 +225,60 @@ def _flexure_entry(res, seconds) -> dict:
         "solver_status": res.info.get("status"), "seconds": seconds})
 
 
+# --- the stored sizings ---------------------------------------------------------------
+_SOURCES: dict = {}
+
+
+def _code_hash() -> str:
+    """SHA-256 of the sizing code's sources (``design/flexure.py``, this module) and the
+    cvxpy version: a sizing stored by other code is not taken."""
+    if "hash" not in _SOURCES:
+        import hashlib
+
+        import cvxpy
+
+        from ..design import flexure
+
+        h = hashlib.sha256()
+        for mod in (flexure, sys.modules[__name__]):
+            h.update(FsPath(mod.__file__).read_bytes())
+        h.update(str(cvxpy.__version__).encode())
+        _SOURCES["hash"] = h.hexdigest()
+    return _SOURCES["hash"]
+
+
+def flexure_key(design, settings, actuation: str, table: dict, path: int = 0) -> str:
+    """The content key of one flexure sizing (:func:`size_optimum`'s arguments).
+
+    A SHA-256 of the optimum's :func:`~flexkin.design.evaluation.design_key` (design,
+    settings, model source, flexkin version), the actuation choice, the path index,
+    the ``[flexure]`` table without ``apply_to`` (which selects the optima, it does
+    not change a sizing) and :func:`_code_hash`.
+    """
+    import hashlib
+
+    from .. import __version__
+    from ..design.evaluation import design_key
+
+    text = json.dumps({"kind": FLEXURE_KIND, "design": design_key(design, settings),
+                       "actuation": str(actuation), "path": int(path),
+                       "table": {k: v for k, v in table.items() if k != "apply_to"},
+                       "flexkin": __version__, "code": _code_hash()},
+                      sort_keys=True, allow_nan=False, default=str)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def _plot_stored(entry: dict, file) -> None:
+    """:func:`~flexkin.design.flexure.plot_flexure` of a sizing's JSON entry (computed
+    now or taken from the store: the figure needs nothing else)."""
+    import matplotlib.pyplot as plt
+
+    from ..design.flexure import plot_flexure
+
+    fig = plot_flexure(entry, file)
+    plt.close(fig)
+
+
 # --- the run --------------------------------------------------------------------------
 class _Bar:
     """A tqdm bar of the evaluations (``total``: the budgets, an upper bound)."""
@@ -286,10 +368,6 @@ def run_optimise(study, store=None, out=".", *, progress: bool = True,
     InputTypeError
         ``out`` is not a path.
     """
-    from .. import __version__
-    from ..design.flexure import InfeasibleDesignError, plot_flexure
-    from ..design.optimise import optimise_study, plot_history
-
     spec = getattr(study, "optimise", None)
     if spec is None:
         raise InputError(f"study {getattr(study, 'name', '?')!r} has no [optimise] block")
@@ -305,6 +383,9 @@ def run_optimise(study, store=None, out=".", *, progress: bool = True,
         choice = paths[pidx] if paths else None
         _flexure_options(table, choice, None if choice is None else
                          (choice.work if choice.work is not None else choice.lam0))
+    apply_to = "best" if table is None else table.get("apply_to", "best")
+    if apply_to not in ("best", "all"):
+        raise InputError(f"`flexure.apply_to` must be one of 'best', 'all', got {apply_to!r}")
     out = FsPath(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -313,26 +394,72 @@ def run_optimise(study, store=None, out=".", *, progress: bool = True,
         from .store import Store
         store = Store(out)
     try:
-        n_choices = 0 if study.actuation == "all" else len(study.actuation)
-        n_combos = max(1, len({tuple(sorted((k, v) for k, v in study.factor_values(d).items()
-                                            if k not in spec.variables))
-                               for d in study.designs()}))
-        bar = _Bar(None if study.actuation == "all" else spec.max_evals * n_combos * n_choices,
-                   study.name, progress)
-        try:
-            combos = optimise_study(study, store=store, callback=bar,
-                                    on_error=_ON_ERROR[on_error])
-        finally:
-            bar.close()
+        doc = _optimise_and_size(study, store, out, spec, table, apply_to, pidx, progress,
+                                 on_error, t0)
     finally:
         if own:
             store.close()
+    _write_json(out / OPTIMISE_JSON, doc)
+    return doc
+
+
+def _size_and_store(store, fkey, design, settings, choice, table, pidx, on_error) -> dict:
+    """Size one optimum (:func:`size_optimum`) and store the outcome under ``fkey``
+    (done or infeasible; a numerical failure is not stored, so it is retried); returns
+    its JSON entry with ``from_store = False``."""
+    from ..design.flexure import InfeasibleDesignError
+
+    t1 = time.perf_counter()
+    keep = True
+    try:
+        fr = size_optimum(design, settings, choice, table, path=pidx)
+    except InfeasibleDesignError as exc:
+        flex = _plain({"status": "infeasible", "error": str(exc),
+                       "requirement": exc.requirement, "reachable": exc.reachable})
+    except InputError as exc:
+        flex = {"status": "infeasible", "error": str(exc), "requirement": "stroke"}
+    except NumericalError as exc:
+        if _ON_ERROR[on_error] == "raise":
+            raise
+        flex = {"status": "failed", "error": f"{type(exc).__name__}: {exc}"}
+        keep = False
+    else:
+        flex = _flexure_entry(fr, time.perf_counter() - t1)
+    if keep and store is not None:
+        store.put_derived(fkey, kind=FLEXURE_KIND, request={
+            "design": design.to_dict(), "actuation": choice, "path": pidx,
+            "table": {k: v for k, v in table.items() if k != "apply_to"}},
+            result=flex, seconds=time.perf_counter() - t1)
+    return {**flex, "from_store": False}
+
+
+def _optimise_and_size(study, store, out, spec, table, apply_to, pidx, progress, on_error,
+                       t0) -> dict:
+    """:func:`run_optimise` with its store open: NLopt, the sizings, the figures."""
+    from .. import __version__
+    from ..design.optimise import optimise_study, plot_history
+
+    n_choices = 0 if study.actuation == "all" else len(study.actuation)
+    n_combos = max(1, len({tuple(sorted((k, v) for k, v in study.factor_values(d).items()
+                                        if k not in spec.variables))
+                           for d in study.designs()}))
+    bar = _Bar(None if study.actuation == "all" else spec.max_evals * n_combos * n_choices,
+               study.name, progress)
+    try:
+        combos = optimise_study(study, store=store, callback=bar,
+                                on_error=_ON_ERROR[on_error])
+    finally:
+        bar.close()
+    stored = hasattr(store, "get_derived") and hasattr(store, "put_derived")
+    counts = {"computed": 0, "from_store": 0}
     angles = {f.name for f in study.factors if getattr(f, "angle", False)}
     results, best, best_value = [], None, None
     sign = 1.0 if spec.objective.sense == "max" else -1.0
     flex_results = {}
     for ci, c in enumerate(combos):
         runs = []
+        sized = [rc.rank for rc in c["ranking"] if rc.result.design is not None]
+        best_rank = min(sized) if sized else None
         for ri, rc in enumerate(c["ranking"]):
             entry = _run_entry(rc, spec, angles)
             r = rc.result
@@ -341,25 +468,23 @@ def run_optimise(study, store=None, out=".", *, progress: bool = True,
                                                                    "table"}
             elif r.design is None:
                 entry["flexure"] = {"status": "skipped", "reason": "no feasible optimum"}
+            elif apply_to == "best" and rc.rank != best_rank:
+                entry["flexure"] = {"status": "skipped", "reason":
+                                    f"apply_to = 'best': rank {rc.rank} of its combination, "
+                                    f"the best feasible is rank {best_rank}"}
             else:
-                t1 = time.perf_counter()
-                try:
-                    fr = size_optimum(r.design, study.settings, rc.choice, table, path=pidx)
-                except InfeasibleDesignError as exc:
-                    entry["flexure"] = _plain({"status": "infeasible", "error": str(exc),
-                                               "requirement": exc.requirement,
-                                               "reachable": exc.reachable})
-                except InputError as exc:
-                    entry["flexure"] = {"status": "infeasible", "error": str(exc),
-                                        "requirement": "stroke"}
-                except NumericalError as exc:
-                    if _ON_ERROR[on_error] == "raise":
-                        raise
-                    entry["flexure"] = {"status": "failed",
-                                        "error": f"{type(exc).__name__}: {exc}"}
+                fkey = flexure_key(r.design, study.settings, rc.choice, table, pidx)
+                got = store.get_derived(fkey) if stored else None
+                if got is not None:
+                    entry["flexure"] = {**got["result"], "from_store": True}
+                    counts["from_store"] += 1
                 else:
-                    entry["flexure"] = _flexure_entry(fr, time.perf_counter() - t1)
-                    flex_results[(ci, ri)] = fr
+                    entry["flexure"] = _size_and_store(
+                        store if stored else None, fkey, r.design, study.settings, rc.choice,
+                        table, pidx, on_error)
+                    counts["computed"] += 1
+                if entry["flexure"]["status"] == "done":
+                    flex_results[(ci, ri)] = entry["flexure"]
             runs.append(entry)
             if r.feasible and (best is None or sign * r.value > sign * best_value):
                 best, best_value = (ci, ri), r.value
@@ -376,10 +501,7 @@ def run_optimise(study, store=None, out=".", *, progress: bool = True,
     if "history" not in files and hist.exists():
         hist.unlink()
     if best is not None and best in flex_results:
-        import matplotlib.pyplot as plt
-
-        fig = plot_flexure(flex_results[best], flex)
-        plt.close(fig)
+        _plot_stored(flex_results[best], flex)
         files["flexure"] = FLEXURE_PNG
     elif flex.exists():
         flex.unlink()
@@ -395,7 +517,8 @@ def run_optimise(study, store=None, out=".", *, progress: bool = True,
                         for c in spec.constraints],
         "budget": {"max_evals": spec.max_evals, "max_time": spec.max_time,
                    "xtol_rel": spec.xtol_rel, "ftol_rel": spec.ftol_rel, "seed": spec.seed},
-        "flexure_table": table,
+        "flexure_table": table, "flexure_apply_to": apply_to,
+        "flexure_computed": counts["computed"], "flexure_from_store": counts["from_store"],
         "combinations": results,
         "best": None if best is None else {"combination": best[0], "run": best[1],
                                            "choice": results[best[0]]["runs"][best[1]]["choice"],
@@ -413,7 +536,7 @@ def run_optimise(study, store=None, out=".", *, progress: bool = True,
         "file": OPTIMISE_JSON, "n_runs": doc["n_runs"], "n_evals": doc["n_evals"],
         "n_computed": doc["n_computed"], "cache_hits": doc["cache_hits"],
         "seconds": doc["seconds"], "best": doc["best"],
-        "flexure": None if best_run is None else best_run["flexure"]["status"]}
-    _write_json(out / OPTIMISE_JSON, doc)
+        "flexure": None if best_run is None else best_run["flexure"]["status"],
+        "flexure_computed": counts["computed"], "flexure_from_store": counts["from_store"]}
     return doc
 

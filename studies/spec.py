@@ -61,6 +61,7 @@ The format
     max_evals = 60
 
     [flexure]                           # optional: options of design.flexure, passed on
+    apply_to = "best"                   # which optima are sized: "best" (default), "all"
 
 ``actuation`` and ``metrics`` may also be written as top-level keys (before the
 first table). Angles take the ``deg`` suffix wherever the quantity is an angle
@@ -103,6 +104,10 @@ from ..errors import InputError, InputTypeError
 
 __all__ = ["load_study", "Study", "Factor", "OptimiseSpec", "Objective", "Constraint",
            "BUNDLED", "DEFAULT_STUDY", "ALGORITHMS", "LOCAL_ALGORITHMS", "RefineSpec"]
+
+FLEXURE_APPLY_TO = ("best", "all")
+"""The values of ``[flexure] apply_to``: the optima whose flexures are sized (see
+:class:`Study`'s ``flexure``)."""
 
 _HERE = FsPath(__file__).resolve().parent
 
@@ -554,7 +559,11 @@ class Study:
     doe : dict or None
         ``{"sampler", "n", "seed"}`` of a joint sample of the range factors.
     flexure : dict or None
-        The ``[flexure]`` table as written (validated by :mod:`design.flexure`).
+        The ``[flexure]`` table as written (validated by :mod:`design.flexure`; its
+        ``apply_to``, one of :data:`FLEXURE_APPLY_TO`, here: which optima are sized,
+        ``"best"`` -- the default -- the best-ranked feasible optimum of each
+        combination of the other factors, ties included, or ``"all"`` every feasible
+        optimum, one per actuation choice and combination).
     file : pathlib.Path or None
         The TOML file, when read from one.
     refine : RefineSpec or None
@@ -986,6 +995,11 @@ def load_study(source: str | os.PathLike) -> Study:
     flexure = doc.get("flexure")
     if flexure is not None and not isinstance(flexure, dict):
         raise InputTypeError(f"`flexure` must be a table, got {_show(flexure)}")
+    if flexure is not None and "apply_to" in flexure and \
+            flexure["apply_to"] not in FLEXURE_APPLY_TO:
+        raise InputError(f"`flexure.apply_to` must be one of "
+                         f"{', '.join(map(repr, FLEXURE_APPLY_TO))}, got "
+                         f"{_show(flexure['apply_to'])}")
 
     study = Study(name=name, model=model, source=text, params=params, factors=tuple(factors),
                   actuation=raw_act if raw_act == "all" else tuple(

@@ -46,6 +46,14 @@ Tables
     summary (``run.json``) as JSON.
 ``history``
     Optimisation histories: ``run, idx, x, vals`` (JSON), ``feasible``, ``key``.
+``derived``
+    Results computed from evaluated designs, keyed like the evaluations by a
+    content hash of everything that determines them: ``key, kind`` (e.g.
+    ``"flexure"``: a flexure sizing of an optimum,
+    :func:`flexkin.studies.optimise_run.flexure_key`), ``request`` and ``result``
+    (JSON), ``seconds``, ``written``, ``flexkin_version``. A resumed or repeated
+    study takes them from here instead of computing them again. (A store of schema 1
+    written before this table existed gets it when opened: old readers ignore it.)
 """
 
 from __future__ import annotations
@@ -98,6 +106,15 @@ CREATE TABLE IF NOT EXISTS runs (
     flexkin_version TEXT NOT NULL,
     status TEXT NOT NULL,
     summary TEXT
+);
+CREATE TABLE IF NOT EXISTS derived (
+    key TEXT PRIMARY KEY,
+    kind TEXT NOT NULL,
+    request TEXT NOT NULL,
+    result TEXT NOT NULL,
+    seconds REAL NOT NULL,
+    written TEXT NOT NULL,
+    flexkin_version TEXT NOT NULL
 );
 CREATE TABLE IF NOT EXISTS history (
     run TEXT NOT NULL,
@@ -387,6 +404,60 @@ class Store:
             d["summary"] = json.loads(d["summary"]) if d["summary"] else None
             out.append(d)
         return out
+
+    # --- derived results --------------------------------------------------------------
+    def put_derived(self, key: str, *, kind: str, request, result, seconds: float) -> None:
+        """Store one derived result (its own transaction; idempotent: a key written again
+        is replaced by the same content).
+
+        Parameters
+        ----------
+        key : str
+            Its content hash.
+        kind : str
+            What it is (e.g. ``"flexure"``).
+        request, result : JSON-serialisable
+            What was asked (for reading the store) and the answer.
+        seconds : float
+            The time it took, finite and >= 0.
+        """
+        if not isinstance(key, str) or not key:
+            raise InputError(f"`key` must be a non-empty str, got {key!r}")
+        if not isinstance(kind, str) or not kind:
+            raise InputError(f"`kind` must be a non-empty str, got {kind!r}")
+        try:
+            seconds = float(seconds)
+        except (TypeError, ValueError):
+            raise InputTypeError(f"`seconds` must be a number, got {seconds!r}") from None
+        if not (math.isfinite(seconds) and seconds >= 0.0):
+            raise InputError(f"`seconds` must be finite and >= 0, got {seconds!r}")
+        req = _json(request, "request")
+        try:  # the result keeps its key order (e.g. the joints' order)
+            res = json.dumps(result, allow_nan=False)
+        except (TypeError, ValueError) as e:
+            raise InputTypeError(f"`result` must be JSON-serialisable with finite numbers, "
+                                 f"got {result!r} ({e})") from None
+        with self._transaction() as db:
+            db.execute("INSERT OR REPLACE INTO derived (key, kind, request, result, seconds, "
+                       "written, flexkin_version) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                       (key, kind, req, res, seconds, _utc_now(), self.version))
+
+    def get_derived(self, key: str) -> dict | None:
+        """The derived result of ``key``: ``{"kind", "request", "result", "seconds"}``
+        (decoded), or None if it is not stored."""
+        row = self._db.execute("SELECT kind, request, result, seconds FROM derived "
+                               "WHERE key = ?", (str(key),)).fetchone()
+        if row is None:
+            return None
+        return {"kind": row[0], "request": json.loads(row[1]), "result": json.loads(row[2]),
+                "seconds": row[3]}
+
+    def derived_keys(self, kind: str | None = None) -> set[str]:
+        """The keys of the stored derived results (all, or those of one ``kind``)."""
+        if kind is None:
+            return {r[0] for r in self._db.execute("SELECT key FROM derived")}
+        return {r[0] for r in self._db.execute("SELECT key FROM derived WHERE kind = ?",
+                                               (str(kind),))}
 
     # --- optimisation history --------------------------------------------------------
     def add_history(self, run: str, index: int, x: dict, values: dict, feasible: bool,

@@ -173,6 +173,101 @@ def test_resumed_call_computes_nothing(cheap):
     assert run1["flexure"]["k"] == pytest.approx(run0["flexure"]["k"], rel=1e-9)
 
 
+def test_a_rerun_takes_the_flexure_sizing_from_the_store(cheap, tmp_path):
+    """The sizing of an optimum is stored under its content key: a rerun on the same store
+    computes no sizing (counted, and size_optimum never called), with the same answer; a
+    changed [flexure] table computes it again, once."""
+    import flexkin.studies.optimise_run as orun
+
+    study, out, doc = cheap
+    assert doc["flexure_computed"] == 1 and doc["flexure_from_store"] == 0
+    assert _run(doc)["flexure"]["from_store"] is False
+    calls = []
+    real = orun.size_optimum
+
+    def counting(*a, **k):
+        calls.append(a)
+        return real(*a, **k)
+
+    orun.size_optimum = counting
+    try:
+        with Store(out) as st:
+            again = run_optimise(study, st, tmp_path / "again", progress=False)
+            assert len(st.derived_keys("flexure")) >= 1
+        assert calls == [] and again["flexure_computed"] == 0
+        assert again["flexure_from_store"] == 1 and again["summary"]["flexure_computed"] == 0
+        f0, f1 = _run(doc)["flexure"], _run(again)["flexure"]
+        assert f1["from_store"] is True
+        assert {k: v for k, v in f1.items() if k != "from_store"} == \
+            {k: v for k, v in json.loads(json.dumps(f0)).items() if k != "from_store"}
+        # the figure is drawn from the stored record
+        assert (tmp_path / "again" / "flexure.png").stat().st_size > 0
+        # apply_to selects optima, it does not change a sizing: same key
+        same = _variant(**{'apply_to = "best"': 'apply_to = "all"'})
+        with Store(out) as st:
+            got = run_optimise(load_study(same), st, tmp_path / "same", progress=False)
+        assert calls == [] and got["flexure_from_store"] == 1
+        # a changed flexure spec: computed again, once, then stored
+        changed = _variant(**{"K_min = 1.0": "K_min = 2.0"})
+        with Store(out) as st:
+            got = run_optimise(load_study(changed), st, tmp_path / "changed", progress=False)
+            assert (got["flexure_computed"], got["flexure_from_store"]) == (1, 0)
+            assert len(calls) == 1
+            assert _run(got)["flexure"]["stiffness"] >= 2.0 * (1 - 1e-6)
+            got = run_optimise(load_study(changed), st, tmp_path / "changed", progress=False)
+            assert (got["flexure_computed"], got["flexure_from_store"]) == (0, 1)
+            assert len(calls) == 1
+    finally:
+        orun.size_optimum = real
+
+
+def test_flexure_key_names_what_determines_a_sizing(cheap):
+    from flexkin.studies.optimise_run import flexure_key
+
+    study, out, doc = cheap
+    d = Design.from_dict(_run(doc)["design"])
+    t = dict(study.flexure)
+    k = flexure_key(d, study.settings, "t11,t12,t13", t, 0)
+    assert k == flexure_key(d, study.settings, "t11,t12,t13", dict(t, apply_to="all"), 0)
+    assert k != flexure_key(d, study.settings, "t21,t22,t23", t, 0)
+    assert k != flexure_key(d, study.settings, "t11,t12,t13", dict(t, K_min=1.5), 0)
+    assert k != flexure_key(d, Settings(order=12), "t11,t12,t13", t, 0)
+    moved = Design.from_dict({**d.to_dict(), "params": {**d.to_dict()["params"], "alpha": 1.0}})
+    assert k != flexure_key(moved, study.settings, "t11,t12,t13", t, 0)
+
+
+def test_apply_to_best_sizes_the_rank_one_optimum_all_sizes_every_one(tmp_path):
+    """Two actuation choices, 3 evaluations each: with apply_to = "best" (the default) only
+    the rank-1 feasible optimum is sized, the other is skipped with the reason; "all"
+    sizes both (the rank-1 sizing then taken from the store)."""
+    base = BUNDLED_TEXT.replace("max_evals = 40", "max_evals = 3")
+    study = load_study(base.replace('apply_to = "best"\n', ""))     # the default
+    doc = run_optimise(study, None, tmp_path, progress=False)
+    assert doc["flexure_apply_to"] == "best"
+    runs = sorted(doc["combinations"][0]["runs"], key=lambda r: r["rank"])
+    assert [r["rank"] for r in runs] == [1, 2] and all(r["feasible"] for r in runs)
+    assert runs[0]["flexure"]["status"] == "done"
+    assert runs[1]["flexure"] == {"status": "skipped", "reason": "apply_to = 'best': rank 2 "
+                                  "of its combination, the best feasible is rank 1"}
+    assert doc["flexure_computed"] == 1
+    every = load_study(base.replace('apply_to = "best"', 'apply_to = "all"'))
+    doc = run_optimise(every, None, tmp_path, progress=False)
+    runs = sorted(doc["combinations"][0]["runs"], key=lambda r: r["rank"])
+    assert [r["flexure"]["status"] for r in runs] == ["done", "done"]
+    assert [r["flexure"]["from_store"] for r in runs] == [True, False]
+    assert (doc["flexure_computed"], doc["flexure_from_store"]) == (1, 1)
+
+
+@pytest.mark.parametrize("value, shown", [('"first"', r"'first' \(a string\)"),
+                                          ("1", r"1 \(an integer\)"),
+                                          ("true", r"True \(a boolean\)")])
+def test_bad_apply_to_names_the_key_and_the_allowed_values(value, shown):
+    bad = _variant(**{'apply_to = "best"': f"apply_to = {value}"})
+    with pytest.raises(InputError, match=r"`flexure.apply_to` must be one of 'best', 'all', "
+                                         rf"got {shown}"):
+        load_study(bad)
+
+
 def test_infeasible_flexure_requirement_is_recorded(cheap, tmp_path):
     study, out, doc = cheap
     text = _variant(**{"K_min = 1.0": "K_min = 1e7"})
@@ -268,7 +363,8 @@ def test_bundled_study_optimum_agrees_with_a_dense_sweep(tmp_path):
         assert lo["value"] == pytest.approx(2.5, abs=1e-3)
     assert doc["best"]["choice"] == "t11,t12,t13"
     assert runs["t11,t12,t13"]["flexure"]["status"] == "done"
-    assert runs["t21,t22,t23"]["flexure"]["status"] == "done"
+    # apply_to = "best": the rank-2 choice's optimum is not sized
+    assert runs["t21,t22,t23"]["flexure"]["status"] == "skipped"
 
 
 def test_flexure_stroke_through_the_singularity_is_recorded(cheap, tmp_path):

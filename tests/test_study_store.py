@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from flexkin.errors import InputError
+from flexkin.errors import InputError, InputTypeError
 from flexkin.studies.store import SCHEMA_VERSION, Store, StoreVersionError
 
 
@@ -149,3 +149,27 @@ def test_sigkill_of_the_writer_loses_no_committed_row(tmp_path):
         assert json.loads(s.get("k0")["result"])["rows"] == []
         _put(s, "after")
         assert "after" in s
+
+
+def test_derived_results_are_stored_by_key_in_order_and_idempotent(tmp_path):
+    with Store(tmp_path) as s:
+        assert s.get_derived("f1") is None and s.derived_keys() == set()
+        res = {"k": {"t13": 3.0, "t11": 1.0, "t12": 2.0}, "status": "done"}   # joint order
+        s.put_derived("f1", kind="flexure", request={"a": 1}, result=res, seconds=1.5)
+        s.put_derived("f1", kind="flexure", request={"a": 1}, result=res, seconds=1.5)
+        s.put_derived("x1", kind="other", request=[], result=[1, 2], seconds=0.0)
+        assert s.derived_keys() == {"f1", "x1"} and s.derived_keys("flexure") == {"f1"}
+        got = s.get_derived("f1")
+        assert got == {"kind": "flexure", "request": {"a": 1}, "result": res, "seconds": 1.5}
+        assert list(got["result"]["k"]) == ["t13", "t11", "t12"]
+        assert len(s) == 0                      # not evaluations: the study's rows unchanged
+        with pytest.raises(InputError, match=r"`seconds` must be finite and >= 0, got -1"):
+            s.put_derived("f2", kind="flexure", request={}, result={}, seconds=-1)
+        with pytest.raises(InputTypeError, match=r"`result` must be JSON-serialisable"):
+            s.put_derived("f2", kind="flexure", request={}, result={"x": float("nan")},
+                          seconds=0.0)
+        with pytest.raises(InputError, match=r"`kind` must be a non-empty str"):
+            s.put_derived("f2", kind="", request={}, result={}, seconds=0.0)
+        assert s.integrity_check() == "ok"
+    with Store(tmp_path) as s:                  # reopened: still there
+        assert s.get_derived("f1")["result"] == res
