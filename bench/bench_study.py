@@ -1,29 +1,39 @@
-"""Benchmark: a study's wall time serial and on a local Dask cluster, and the store's cost.
+"""Benchmark: a study's wall time serial, on a local Dask cluster and on a process pool.
 
 One study (the 3-US on the vertical path, all 8 actuation choices, ``--n`` levels
-of alpha; default metrics) is run in this process twice, into two fresh
-directories:
+of alpha; default metrics) is computed in this process, ``--repeats`` times in
+rotating order, by:
 
-* ``backend="serial"``: one evaluation after the other in this process (warmed
-  as the workers are, by :func:`flexkin.studies.runner.warm_worker`, outside
-  the timing);
-* ``backend="local"`` with ``--workers`` worker processes (default 2), the
-  cluster's start and stop included in its time; a second line without the
-  start-up (``run.json``'s ``startup_seconds``: starting the cluster and loading
-  the evaluator and its compiled kernels in every worker).
+* ``serial``: ``run_study(backend="serial")``, one evaluation after the other in
+  this process (warmed as the workers are, by
+  :func:`flexkin.studies.runner.warm_worker`, once, outside the timing);
+* ``dask``: ``run_study(backend="local")`` with ``--workers`` worker processes and
+  the runner's automatic chunks (several designs per task); the cluster's start
+  (processes, imports, kernels: ``startup_seconds``) and stop
+  (``shutdown_seconds``) are inside its time, and a second figure leaves both out;
+* ``dask, 1 design/task``: the same with ``chunk_size=1`` (one design per task,
+  the runner before chunking);
+* ``mp.Pool``: a plain ``multiprocessing.Pool(workers)`` (spawned processes warmed
+  by the same initializer) mapping :func:`~flexkin.studies.runner.evaluate_task`
+  over the same designs, no store: the ceiling a process pool reaches on this
+  machine in the same run; with and without its start-up (process spawn, imports,
+  kernels) and its close.
 
-The table gives both wall times, the speed-up and the parallel efficiency
-``T_serial / (workers * T_parallel)`` (the issue's goal: >= 80 % on 2 workers),
-and the store's overhead per row: the time :meth:`Store.put` took in the runs
-(one transaction per row) and a ``put`` + ``get`` of the same result JSON
-repeated ``--store-reps`` times in a scratch store, each against the mean
-evaluation time. The two runs' ``results.csv`` must be byte-identical (the
-script stops otherwise). The 1-minute load average before and after is
-printed: the machine is shared, and the efficiency depends on the free cores.
+Each line gives the median over the repeats of the wall time, the speed-up and
+the parallel efficiency ``T_serial / (workers * T)`` (the issue's goal: >= 80 %
+on 2 workers), with the range over the repeats; the serial time of a repeat is
+that repeat's. The CPU time per evaluation (the evaluating thread's) is given per
+backend against the serial one. The store's overhead per row: the time
+:meth:`Store.put` took in the serial runs (one transaction per row) and a
+``put`` + ``get`` of the same result JSON repeated ``--store-reps`` times in a
+scratch store. Every run's ``results.csv`` must be byte-identical to the serial
+one (the script stops otherwise). The 1-minute load average before each repeat
+and at the end is printed: the machine is shared, and the efficiency depends on
+the free cores.
 
 Run from the repository root (a warm numba cache; the first run compiles)::
 
-    python bench/bench_study.py [--n 8] [--workers 2] [--no-write]
+    python bench/bench_study.py [--n 16] [--workers 2] [--repeats 3] [--no-write]
 
 Writes its table into ``docs/benchmarks.md`` between its markers (appended
 the first time). Nothing here asserts on time.
@@ -91,110 +101,181 @@ def _store_micro(result_json: str, design_json: str, reps: int) -> float:
             return (time.perf_counter() - t0) / reps
 
 
+def _pool_run(designs, settings, workers: int) -> dict:
+    """The same evaluations on a plain spawned ``multiprocessing.Pool``: wall time with
+    and without the pool's start-up (spawn, imports, kernels) and close, CPU per
+    evaluation."""
+    import multiprocessing as mp
+
+    t0 = time.perf_counter()
+    pool = mp.get_context("spawn").Pool(workers, initializer=warm_worker)
+    try:
+        # one task per worker after its initializer: the pool is warm when all are back
+        pids = set()
+        while len(pids) < workers:
+            pids |= set(pool.map(_pid_after, [0.05] * (2 * workers), chunksize=1))
+        t1 = time.perf_counter()
+        res = list(pool.imap_unordered(_evaluate_pair, [(d, settings) for d in designs],
+                                       chunksize=1))
+        t2 = time.perf_counter()
+    finally:
+        pool.close()
+        pool.join()
+    t3 = time.perf_counter()
+    return {"seconds": t3 - t0, "warm_seconds": t2 - t1, "startup_seconds": t1 - t0,
+            "shutdown_seconds": t3 - t2,
+            "evaluation_seconds": sum(r["seconds"] for r in res),
+            "evaluation_cpu_seconds": sum(r["cpu_seconds"] for r in res),
+            "failed": sum(r["status"] != "done" for r in res)}
+
+
+def _pid_after(delay: float) -> int:
+    time.sleep(delay)
+    return os.getpid()
+
+
+def _evaluate_pair(args):
+    from flexkin.studies.runner import evaluate_task
+    return evaluate_task(*args)
+
+
+def _median(xs):
+    xs = sorted(xs)
+    m = len(xs) // 2
+    return xs[m] if len(xs) % 2 else 0.5 * (xs[m - 1] + xs[m])
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--n", type=int, default=8, help="levels of alpha (default 8)")
-    ap.add_argument("--workers", type=int, default=2, help="local cluster workers (default 2)")
+    ap.add_argument("--n", type=int, default=16, help="levels of alpha (default 16)")
+    ap.add_argument("--workers", type=int, default=2, help="workers (default 2)")
+    ap.add_argument("--repeats", type=int, default=3, help="repeats (default 3)")
     ap.add_argument("--store-reps", type=int, default=200,
                     help="put + get repetitions of the store micro-benchmark (default 200)")
     ap.add_argument("--no-write", action="store_true", help="do not edit docs/benchmarks.md")
     args = ap.parse_args(argv)
 
     import math
+    W = args.workers
     study = load_study(STUDY.format(lo=math.radians(40.0), hi=math.radians(90.0), n=args.n))
-    load_before = _load()
-    runs = {}
+    designs = list(study.designs())
+    kinds = ["serial", "dask", "dask1", "pool"]
+    runs = {k: [] for k in kinds}
+    loads = []
+    warm_worker()
     with tempfile.TemporaryDirectory() as tmp:
-        # this process warmed as every worker is (runner.warm_worker: the evaluator
-        # imported, the entry kernels loaded), as `flexkin study --serial` does
-        warm_worker()
-        for backend in ("serial", "local"):
-            out = Path(tmp) / backend
-            t0 = time.perf_counter()
-            s = run_study(study, out, backend=backend, n_workers=args.workers,
-                          progress=False, export=True)
-            s["wall"] = time.perf_counter() - t0
-            s["csv"] = (out / "results.csv").read_bytes()
-            runs[backend] = s
-        with Store(Path(tmp) / "serial") as st:
-            k = st.plan()[0]["key"]
-            got = st.get(k)
+        ref_csv = None
+        for rep in range(args.repeats):
+            loads.append(_load())
+            order = kinds[rep % len(kinds):] + kinds[:rep % len(kinds)]
+            for kind in order:
+                if kind == "pool":
+                    r = _pool_run(designs, study.settings, W)
+                else:
+                    out = Path(tmp) / f"{kind}{rep}"
+                    kw = {"serial": dict(backend="serial"),
+                          "dask": dict(backend="local", n_workers=W),
+                          "dask1": dict(backend="local", n_workers=W, chunk_size=1)}[kind]
+                    r = run_study(study, out, progress=False, export=True, **kw)
+                    csv = (out / "results.csv").read_bytes()
+                    if ref_csv is None:
+                        ref_csv = csv
+                    if csv != ref_csv:
+                        print(f"results.csv of {kind} differs from the first run's",
+                              file=sys.stderr)
+                        return 1
+                    if r["computed"] != r["rows"]:
+                        print(f"unexpected run: {json.dumps(r)}", file=sys.stderr)
+                        return 1
+                    if kind == "serial" and rep == 0:
+                        with Store(out) as st:
+                            got = st.get(st.plan()[0]["key"])
+                r["startup_seconds"] = r.get("startup_seconds") or 0.0
+                r["shutdown_seconds"] = r.get("shutdown_seconds") or 0.0
+                if r["failed"]:
+                    print(f"{kind}: {r['failed']} failed evaluations", file=sys.stderr)
+                    return 1
+                runs[kind].append(r)
+                print(f"repeat {rep} {kind:6s} {r['seconds']:7.2f} s (start-up "
+                      f"{r['startup_seconds']:.2f}, shutdown {r['shutdown_seconds']:.2f}) "
+                      f"load {_load():.2f}", file=sys.stderr, flush=True)
         micro = _store_micro(got["result"], got["design"], args.store_reps)
-    load_after = _load()
-    if runs["serial"]["csv"] != runs["local"]["csv"]:
-        print("results.csv differs between the serial and the local run", file=sys.stderr)
-        return 1
-    ser, par = runs["serial"], runs["local"]
-    for s in (ser, par):
-        if s["failed"] or s["computed"] != s["rows"]:
-            print(f"unexpected run: {json.dumps({k: v for k, v in s.items() if k != 'csv'})}",
-                  file=sys.stderr)
-            return 1
-    rows = ser["rows"]
-    speedup = ser["seconds"] / par["seconds"]
-    eff = speedup / args.workers
-    start = par.get("startup_seconds") or 0.0
-    eff_warm = ser["seconds"] / (args.workers * (par["seconds"] - start))
-    util = par["evaluation_seconds"] / (args.workers * (par["seconds"] - start))
-    mean_eval = ser["evaluation_seconds"] / rows
-    put_ser = ser["store_seconds"] / rows
-    put_par = par["store_seconds"] / rows
+    loads.append(_load())
+    n = len(designs)
+    ser_t = [r["seconds"] for r in runs["serial"]]
+
+    def line(label, kind, warm=False):
+        ts = []
+        for r in runs[kind]:
+            t = r["seconds"]
+            if warm:
+                t = r.get("warm_seconds") or (t - r["startup_seconds"] - r["shutdown_seconds"])
+            ts.append(t)
+        effs = [s / (W * t) for s, t in zip(ser_t, ts)]
+        sp = [s / t for s, t in zip(ser_t, ts)]
+        return (f"| {label} | {_median(ts):.2f} | {_median(sp):.2f} | "
+                f"{100 * _median(effs):.0f} % ({100 * min(effs):.0f}-{100 * max(effs):.0f}) |")
+
+    def cpu(kind):
+        return sum(r["evaluation_cpu_seconds"] for r in runs[kind]) / (n * len(runs[kind]))
+
+    st = {k: _median([r["startup_seconds"] for r in runs[k]]) for k in ("dask", "dask1", "pool")}
+    sd = {k: _median([r["shutdown_seconds"] for r in runs[k]]) for k in ("dask", "dask1", "pool")}
+    tasks = runs["dask"][0].get("tasks")
+    wk = runs["dask"][0].get("workers") or []
+    env = sorted({f"{v}={w['env'][v]}" for w in wk for v in w["env"]})
+    mean_eval = sum(r["evaluation_seconds"] for r in runs["serial"]) / (n * len(runs["serial"]))
+    put_ser = sum(r["store_seconds"] for r in runs["serial"]) / (n * len(runs["serial"]))
     lines = [
         BEGIN,
-        f"## Studies: serial against a local Dask cluster (issue 9, {time.strftime('%d %b %Y')})",
+        f"## Studies: serial, a local Dask cluster and a process pool (issue 9, "
+        f"{time.strftime('%d %b %Y %H:%M UTC', time.gmtime())})",
         "",
-        f"`python bench/bench_study.py --n {args.n} --workers {args.workers}`: the 3-US "
-        f"(R = 10) on the vertical path, all 8 actuation choices, {rows} levels of alpha in "
-        f"[40, 90] deg, default metrics; both runs in one process, fresh study directories, "
-        f"tables written; the cluster's start and stop are inside its time. "
+        f"`python bench/bench_study.py --n {args.n} --workers {W} --repeats {args.repeats}`: "
+        f"the 3-US (R = 10) on the vertical path, all 8 actuation choices, {n} levels of "
+        f"alpha in [40, 90] deg, default metrics; every backend {args.repeats} times in one "
+        f"process, rotating order, fresh study directories, tables written. "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
-        f"{platform.python_version()}; 1-minute load average {load_before:.2f} before, "
-        f"{load_after:.2f} after (a shared machine: the efficiency depends on the free "
-        f"cores).",
+        f"{platform.python_version()}; 1-minute load average before each repeat and at the "
+        f"end: {', '.join(f'{x:.1f}' for x in loads)} (a shared machine: the efficiency "
+        f"depends on the free cores). Medians over the repeats (range in brackets); "
+        f"efficiency = T_serial / ({W} x T), each repeat against its own serial run.",
         "",
-        "| backend | rows | wall time (s) | ratio to serial | parallel efficiency |",
-        "|---|---|---|---|---|",
-        f"| serial | {rows} | {ser['seconds']:.2f} | 1.00 | - |",
-        f"| local, {args.workers} workers | {rows} | {par['seconds']:.2f} | "
-        f"{par['seconds'] / ser['seconds']:.2f} | {100 * eff:.0f} % |",
-        f"| local, {args.workers} workers, without its start-up ({start:.2f} s) | {rows} | "
-        f"{par['seconds'] - start:.2f} | {(par['seconds'] - start) / ser['seconds']:.2f} | "
-        f"{100 * eff_warm:.0f} % |",
+        "| backend | wall time (s) | speed-up | parallel efficiency |",
+        "|---|---|---|---|",
+        f"| serial (this process, warm) | {_median(ser_t):.2f} | 1.00 | - |",
+        line(f"Dask local cluster, {W} workers, chunks ({tasks} tasks), start and stop "
+             f"included", "dask"),
+        line(f"the same without start-up ({st['dask']:.2f} s) and shutdown "
+             f"({sd['dask']:.2f} s)", "dask", warm=True),
+        line(f"Dask local cluster, {W} workers, 1 design per task ({n} tasks), start and "
+             f"stop included", "dask1"),
+        line(f"the same without start-up ({st['dask1']:.2f} s) and shutdown "
+             f"({sd['dask1']:.2f} s)", "dask1", warm=True),
+        line(f"mp.Pool({W}), spawned, start and close included", "pool"),
+        line(f"mp.Pool({W}) without start-up ({st['pool']:.2f} s) and close "
+             f"({sd['pool']:.2f} s)", "pool", warm=True),
         "",
-        f"Where the efficiency went: the workers were busy evaluating "
-        f"{100 * util:.0f} % of the run without its start-up (sum of their evaluation "
-        f"times / ({args.workers} x its wall time)), and one evaluation took "
-        f"{par['evaluation_seconds'] / ser['evaluation_seconds']:.2f} times as long in a "
-        f"worker as in the serial run (the cores the {args.workers} workers shared with "
-        f"the machine's other load); the efficiency without start-up is about their "
-        f"quotient. CPU time per evaluation: {ser['evaluation_cpu_seconds'] / rows:.2f} s "
-        f"serial, {par['evaluation_cpu_seconds'] / rows:.2f} s in a worker (equal CPU "
-        f"times and longer wall times mean the evaluations waited for a core, not that "
-        f"Dask added work).",
+        f"CPU time per evaluation (the evaluating thread): serial {cpu('serial'):.3f} s; "
+        f"Dask chunks {cpu('dask'):.3f} s ({cpu('dask') / cpu('serial'):.2f}x); Dask 1 per "
+        f"task {cpu('dask1'):.3f} s ({cpu('dask1') / cpu('serial'):.2f}x); mp.Pool "
+        f"{cpu('pool'):.3f} s ({cpu('pool') / cpu('serial'):.2f}x). Dask workers: "
+        f"{len(wk)}, {', '.join(str(w['nthreads']) for w in wk)} thread(s) each, "
+        f"{', '.join(env)}, numba threads "
+        f"{', '.join(str(w['numba_threads']) for w in wk)}.",
         "",
         "Store overhead per row (one SQLite transaction, WAL, `synchronous=NORMAL`):",
         "",
         "| measure | per row | against one evaluation |",
         "|---|---|---|",
-        f"| mean evaluation time (serial run) | {1e3 * mean_eval:.1f} ms | 1 |",
-        f"| mean evaluation time in a worker (local-cluster run) | "
-        f"{1e3 * par['evaluation_seconds'] / rows:.1f} ms | "
-        f"{par['evaluation_seconds'] / ser['evaluation_seconds']:.2f} |",
-        f"| mean CPU time of an evaluation, serial run | "
-        f"{1e3 * ser['evaluation_cpu_seconds'] / rows:.1f} ms | "
-        f"{ser['evaluation_cpu_seconds'] / ser['evaluation_seconds']:.2f} |",
-        f"| mean CPU time of an evaluation, in a worker | "
-        f"{1e3 * par['evaluation_cpu_seconds'] / rows:.1f} ms | "
-        f"{par['evaluation_cpu_seconds'] / ser['evaluation_seconds']:.2f} |",
-        f"| `Store.put` in the serial run | {1e3 * put_ser:.2f} ms | "
+        f"| mean evaluation time (serial runs) | {1e3 * mean_eval:.1f} ms | 1 |",
+        f"| `Store.put` in the serial runs | {1e3 * put_ser:.2f} ms | "
         f"{put_ser / mean_eval:.1e} |",
-        f"| `Store.put` in the local-cluster run | {1e3 * put_par:.2f} ms | "
-        f"{put_par / mean_eval:.1e} |",
         f"| `put` + `get` of the same result, {args.store_reps} times | "
         f"{1e3 * micro:.2f} ms | {micro / mean_eval:.1e} |",
         "",
-        f"Result rows per evaluation: {len(ser['csv'].splitlines()) - 1} table rows for "
-        f"{rows} evaluations; `results.csv` byte-identical between the two backends.",
+        f"`results.csv` ({len(ref_csv.splitlines()) - 1} table rows for {n} evaluations) "
+        f"byte-identical across the serial and Dask runs.",
         END,
     ]
     block = "\n".join(lines)
