@@ -4,9 +4,9 @@ The serial-against-parallel comparison of ``bench/bench_study.py`` mixes two eff
 the CPU time of an evaluation: the worker's environment (Dask's event loop, heartbeats,
 profiler and monitors in the worker process) and the machine's state (two evaluations at
 once on two cores, the other engineers' load, which changes from one run to the next).
-This script separates them: one ``multiprocessing.Pool(1)`` worker and one Dask worker
-(a ``LocalCluster`` of one process, one thread, no dashboard) evaluate the same designs
-**at the same time**, each design in both, so that both see the same load; for each
+This script separates them: a ``multiprocessing.Pool(W)`` and a Dask ``LocalCluster`` of
+``W`` worker processes (one thread each, no dashboard; ``--workers W``, default 1) evaluate
+the same designs **at the same time**, each design in both, so that both see the same load; for each
 design the ratio of the evaluating thread's CPU time (Dask / pool) is taken. Both
 workers are warmed by :func:`flexkin.studies.runner.warm_worker` and one evaluation
 before the timing. ``--configs`` adds Dask variants: ``noprof`` (the worker's
@@ -16,7 +16,7 @@ at 1-5 s instead of 20-500 ms).
 
 Run from the repository root::
 
-    python bench/bench_study_paired.py [--n 12] [--repeats 2] [--configs plain,noprof]
+    python bench/bench_study_paired.py [--n 12] [--repeats 2] [--workers 1] [--configs plain,noprof]
 
 Prints a table (no file is written). Nothing here asserts on time.
 """
@@ -64,7 +64,7 @@ def _config(name: str) -> dict:
     return {}
 
 
-def _paired(designs, settings, name: str) -> dict:
+def _paired(designs, settings, name: str, workers: int = 1) -> dict:
     import multiprocessing as mp
 
     import dask
@@ -72,20 +72,21 @@ def _paired(designs, settings, name: str) -> dict:
 
     got = {}
     with dask.config.set(_config(name)):
-        with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+        with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                           dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
                 Client(cluster) as client, \
-                mp.get_context("spawn").Pool(1, initializer=warm_worker) as pool:
+                mp.get_context("spawn").Pool(workers, initializer=warm_worker) as pool:
             client.run(warm_worker)
             client.run(evaluate_task, designs[0], settings)
-            pool.apply(evaluate_task, (designs[0], settings))
+            pool.starmap(evaluate_task, [(designs[0], settings)] * (2 * workers), chunksize=1)
 
             def by_pool():
-                got["pool"] = [pool.apply(evaluate_task, (d, settings)) for d in designs]
+                got["pool"] = pool.starmap(evaluate_task, [(d, settings) for d in designs],
+                                           chunksize=1)
 
             def by_dask():
-                got["dask"] = [client.submit(evaluate_task, d, settings, pure=False).result()
-                               for d in designs]
+                got["dask"] = client.gather([client.submit(evaluate_task, d, settings,
+                                                           pure=False) for d in designs])
 
             threads = [threading.Thread(target=by_pool), threading.Thread(target=by_dask)]
             for t in threads:
@@ -103,6 +104,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=12, help="levels of alpha (default 12)")
     ap.add_argument("--repeats", type=int, default=2, help="repeats (default 2)")
+    ap.add_argument("--workers", type=int, default=1,
+                    help="workers of the pool and of the cluster, run side by side "
+                         "(default 1)")
     ap.add_argument("--configs", default="plain,noprof",
                     help=f"comma-separated, of {', '.join(CONFIGS)} (default plain,noprof)")
     args = ap.parse_args(argv)
@@ -113,14 +117,15 @@ def main(argv=None) -> int:
     study = load_study(STUDY.format(lo=math.radians(40.0), hi=math.radians(90.0), n=args.n))
     designs = list(study.designs())
     print(f"`python bench/bench_study_paired.py --n {args.n} --repeats {args.repeats} "
-          f"--configs {','.join(names)}`: the {args.n} designs of bench_study.py, each "
-          f"evaluated by a Pool(1) worker and a Dask worker at the same time.\n")
+          f"--workers {args.workers} --configs {','.join(names)}`: the {args.n} designs of "
+          f"bench_study.py, each evaluated by a Pool({args.workers}) and a Dask cluster of "
+          f"{args.workers} worker(s) at the same time.\n")
     print("| Dask worker | repeat | CPU/evaluation, pool (s) | CPU/evaluation, Dask (s) | "
           "ratio of the means | median per-design ratio | load after |")
     print("|---|---|---|---|---|---|---|")
     for rep in range(args.repeats):
         for name in names:
-            r = _paired(designs, study.settings, name)
+            r = _paired(designs, study.settings, name, args.workers)
             print(f"| {name} | {rep} | {r['pool']:.3f} | {r['dask']:.3f} | "
                   f"{r['dask'] / r['pool']:.3f} | {r['median']:.3f} | {r['load']:.1f} |",
                   flush=True)
