@@ -9,7 +9,9 @@ the others:
 * ``backend="local"`` (default): on a :class:`distributed.LocalCluster` started
   for the run (worker processes, one thread each, no dashboard) and closed after;
 * ``backend=ADDRESS`` (``"tcp://host:8786"``): on the running Dask scheduler at
-  that address (its workers need the same flexkin installed).
+  that address (its workers need the same flexkin installed; the warm-up worker
+  plugin ``flexkin-warm`` stays registered there, so workers that join later are
+  warmed too).
 
 Workers only compute: a Dask task evaluates a chunk of designs (several per task,
 so that the scheduler's round trip is paid once per chunk: :func:`chunk_sizes`,
