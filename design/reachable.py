@@ -84,7 +84,8 @@ from ..continuation import Termination, explore, solve
 from ..errors import FlexkinError, InputError, NumericalError
 from ..models.paths import vertical
 
-__all__ = ["WorkspaceOptions", "Component", "Line", "Part", "Workspace", "workspace",
+__all__ = ["WorkspaceOptions", "Component", "Line", "Part", "TypicalPose", "Workspace",
+           "workspace", "POSE_TOL",
            "compute_line", "check_symmetry", "multistart", "reachable_bruteforce"]
 
 log = logging.getLogger(__name__)
@@ -242,6 +243,42 @@ class Line:
         return float(sum(hi - lo for lo, hi in self.intervals))
 
 
+#: residual 2-norm of the closed-loop equations under which a typical pose is verified
+POSE_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class TypicalPose:
+    """A configuration inside a part: a verified solution of the closed-loop equations.
+
+    Attributes
+    ----------
+    phi, rho, z : float
+        Its line and height (a line of the part, ``z`` inside the part's interval there).
+    G : ndarray (3,)
+        The output point ``(rho cos phi, rho sin phi, z)``.
+    state : ndarray (n,)
+        The joint state ``u``.
+    residual : float
+        2-norm of ``mech.constraints(state, G)`` (at most :data:`POSE_TOL`).
+    distance : float
+        Distance of ``G`` from the part's centroid on the fundamental domain.
+    """
+
+    phi: float
+    rho: float
+    z: float
+    G: np.ndarray
+    state: np.ndarray
+    residual: float
+    distance: float
+
+    def to_dict(self) -> dict:
+        return {"phi": self.phi, "rho": self.rho, "z": self.z, "G": self.G.tolist(),
+                "u": self.state.tolist(), "residual": self.residual,
+                "distance_to_centroid": self.distance}
+
+
 @dataclass
 class Part:
     """A connected part of the workspace (in one of two senses).
@@ -255,8 +292,10 @@ class Part:
         Its ranges on the fundamental domain.
     upper : bool
         Whether it holds the highest reachable point.
-    pose : (float, float, float)
-        A typical point ``(phi, rho, z)`` of it.
+    pose : TypicalPose or None
+        A configuration inside it, verified (:func:`_typical_pose`): on the member line
+        nearest the part's centroid that holds a state of the part; None only if no state
+        of the part could be verified (then ``pose_failure`` says why).
     n_lines : int
         Lines it crosses.
     members : list of ((phi, rho), (z_lo, z_hi))
@@ -270,14 +309,20 @@ class Part:
     rho_min: float
     rho_max: float
     upper: bool
-    pose: tuple
+    pose: TypicalPose | None
     n_lines: int
     members: list = field(default_factory=list, repr=False)
+    pose_failure: str = ""
 
     def to_dict(self) -> dict:
-        return {"sense": self.sense, "volume": self.volume, "z_min": self.z_min,
-                "z_max": self.z_max, "rho_min": self.rho_min, "rho_max": self.rho_max,
-                "upper": bool(self.upper), "pose": list(self.pose), "n_lines": self.n_lines}
+        d = {"sense": self.sense, "volume": self.volume, "z_min": self.z_min,
+             "z_max": self.z_max, "rho_min": self.rho_min, "rho_max": self.rho_max,
+             "upper": bool(self.upper),
+             "pose": self.pose.to_dict() if self.pose is not None else None,
+             "n_lines": self.n_lines}
+        if self.pose is None:
+            d["pose_failure"] = self.pose_failure
+        return d
 
 
 @dataclass
@@ -905,7 +950,7 @@ def _parts(solver, columns, phis, mult, top_key):
     for a, b in zip(axis[:-1], axis[1:]):
         for i in range(min(len(a.intervals), len(b.intervals))):
             uf.union((a.key, i), (b.key, i))
-    out += _collect("G", uf, members, columns, phis, mult, top_key)
+    out += _collect(solver, "G", uf, members, columns, phis, mult, top_key)
     # (b) assembly modes: curves continued into each other
     uf = _Union()
     members = {}
@@ -926,16 +971,91 @@ def _parts(solver, columns, phis, mult, top_key):
     for x, y in _cross_links(solver, columns):
         if x in members and y in members:
             uf.union(x, y)
-    out += _collect("assembly", uf, members, columns, phis, mult, top_key)
+    out += _collect(solver, "assembly", uf, members, columns, phis, mult, top_key)
     return out
 
 
-def _collect(sense, uf, members, columns, phis, mult, top_key):
+def _pose_candidates(solver, sense, node, ln, iv):
+    """States ``(z, u)`` of the part on the member ``node`` = (line key, index) with ``z``
+    inside its interval ``iv``: the probes of the member's curve (assembly sense) or of
+    every curve of the line inside the interval (G sense), a curve below ``z = 0`` on a
+    mirror domain through its mirror image."""
+    if sense == "assembly":
+        comps = [ln.components[node[1]]]
+    else:
+        comps = []
+        for c in ln.components:
+            ivc = _clip(solver, c)
+            if ivc is not None and max(ivc[0], iv[0]) <= min(ivc[1], iv[1]):
+                comps.append(c)
+    mirror = getattr(solver.mech, "mirror_z", None)
+    out = []
+    for c in comps:
+        flip = solver.z_mirror and c.z_hi <= 0.0 and c.z_lo < 0.0
+        for z, u in c.probes:
+            if flip:
+                if mirror is None:
+                    continue
+                z, u = -z, np.asarray(mirror(np.asarray(u, float)), float)
+            if iv[0] - 1e-12 <= z <= iv[1] + 1e-12:
+                out.append((float(z), np.asarray(u, float)))
+    return out
+
+
+def _typical_pose(solver, sense, nodes):
+    """A verified configuration of a part near its centroid (see :class:`TypicalPose`).
+
+    The centroid is the volume-weighted mean (weight ``rho * |interval|``) of the members'
+    interval midpoints on the fundamental domain; the states of the part on its member
+    lines (curve probes, see :func:`_pose_candidates`) are tried in order of their
+    distance to it, each polished by Newton at its own height, and the first whose
+    polish stays within 1e-6 of it, with a closed-loop residual <= :data:`POSE_TOL` at
+    ``G`` inside the member's interval, is returned. Returns ``(pose or None, reason)``.
+    """
+    P = np.array([[ln.rho * math.cos(ln.phi), ln.rho * math.sin(ln.phi),
+                   0.5 * (iv[0] + iv[1])] for _, ln, iv in nodes])
+    w = np.array([ln.rho * (iv[1] - iv[0]) for _, ln, iv in nodes])
+    w = w if w.sum() > 0 else np.ones(len(nodes))
+    centre = (w[:, None] * P).sum(0) / w.sum()
+    cands = []
+    for node, ln, iv in nodes:
+        for z, u in _pose_candidates(solver, sense, node, ln, iv):
+            X = np.array([ln.rho * math.cos(ln.phi), ln.rho * math.sin(ln.phi), z])
+            cands.append((float(np.linalg.norm(X - centre)), ln, iv, z, u, X))
+    if not cands:
+        return None, "no state of the part was kept on its lines (no curve probes)"
+    cands.sort(key=lambda t: t[0])
+    reason = ""
+    for dist, ln, iv, z, u, X in cands[:12]:
+        try:
+            v = solve(solver.mech.problem(vertical(ln.rho, ln.phi)), z, u, tol=1e-12,
+                      maxiter=8)
+        except NumericalError as e:
+            reason = f"Newton polish failed: {e}"
+            continue
+        d = np.where(solver.periodic, _wrap(v - u), v - u)
+        if float(np.max(np.abs(d))) > 1e-6:
+            reason = "the Newton polish left the curve's state"
+            continue
+        v = np.where(solver.periodic, _wrap(v), v)  # the joint angles in [-pi, pi)
+        res = float(np.linalg.norm(np.asarray(solver.mech.constraints(list(v), list(X)),
+                                              float)))
+        if not (res <= POSE_TOL and iv[0] - 1e-12 <= z <= iv[1] + 1e-12):
+            reason = f"closed-loop residual {res:.3g} > {POSE_TOL:g}"
+            continue
+        return TypicalPose(phi=float(ln.phi), rho=float(ln.rho), z=float(z), G=X,
+                           state=np.asarray(v, float), residual=res, distance=dist), ""
+    return None, reason
+
+
+def _collect(solver, sense, uf, members, columns, phis, mult, top_key):
     groups = {}
+    keyed = {}
     for node, (ln, iv) in members.items():
         groups.setdefault(uf.find(node), []).append((ln, iv))
+        keyed.setdefault(uf.find(node), []).append((node, ln, iv))
     parts = []
-    for nodes in groups.values():
+    for root, nodes in groups.items():
         per_line = {}
         for ln, iv in nodes:
             per_line.setdefault(ln.key, []).append(iv)
@@ -948,15 +1068,16 @@ def _collect(sense, uf, members, columns, phis, mult, top_key):
         vol = mult * _trapezoid(phis, inner) if len(phis) > 1 else 0.0
         zs = [v for _, iv in nodes for v in iv]
         rs = [ln.rho for ln, _ in nodes]
-        ln_big, iv_big = max(nodes, key=lambda t: t[1][1] - t[1][0])
         upper = any(ln.key == top_key[0] and abs(iv[1] - top_key[1]) < 1e-12
                     for ln, iv in nodes)
+        pose, why = _typical_pose(solver, sense, keyed[root])
+        if pose is None:
+            log.warning("%s part of volume %.4g: no verified typical pose (%s)", sense, vol,
+                        why)
         parts.append(Part(sense=sense, volume=float(vol), z_min=float(min(zs)),
                           z_max=float(max(zs)), rho_min=float(min(rs)), rho_max=float(max(rs)),
-                          upper=bool(upper),
-                          pose=(ln_big.phi, ln_big.rho, 0.5 * (iv_big[0] + iv_big[1])),
-                          n_lines=len(per_line),
-                          members=[(ln.key, iv) for ln, iv in nodes]))
+                          upper=bool(upper), pose=pose, n_lines=len(per_line),
+                          members=[(ln.key, iv) for ln, iv in nodes], pose_failure=why))
     parts.sort(key=lambda p: -p.volume)
     return parts
 

@@ -11,7 +11,13 @@ folds of each line's diagram, adaptive bisection in ``rho``) and writes
 * ``DIR/lines.csv`` -- one row per line and interval;
 * ``DIR/section.png`` -- the section ``(rho, z)`` at ``--section`` (G parts coloured);
 * ``DIR/top.png`` -- the top view (the height of reach of every line, all the
-  symmetric images drawn).
+  symmetric images drawn);
+* ``DIR/view3d.png`` -- the 3-D view (the intervals and their images in ``z >= 0``,
+  coloured by G part) with every part's typical pose marked and the upper part's
+  pose drawn as a mechanism.
+
+Every part in ``workspace.json`` has a ``pose``: a configuration inside it (joint
+state ``u``, ``G``, line and height) whose closed-loop residual is at most 1e-9.
 
 With ``--scan NAME=LO:HI:N`` (e.g. ``alpha=5deg:355deg:36``) it computes
 :func:`design.reachable_scan.scan_workspace` instead: the workspace at ``N``
@@ -225,7 +231,56 @@ def _figures(ws, mech, section_phi, out):
     fig.savefig(f2, dpi=120, bbox_inches="tight")
     plt.close(fig)
     files.append(f2)
+    files.append(_view3d(ws, mech, g_parts, colour, mats, out))
     return files
+
+
+def _view3d(ws, mech, g_parts, colour, mats, out):
+    """3-D view: every interval of every line, with its images in z >= 0 under the
+    model's symmetries, coloured by G part; the typical pose of every part marked
+    (G part: star, assembly part: cross), the upper G part's pose drawn as a mechanism."""
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(8, 7))
+    ax = fig.add_subplot(projection="3d")
+    cmap = plt.get_cmap("tab10")
+    up = [M for M in mats if M[2, 2] > 0]
+    for ln in ws.lines:
+        for iv in ln.intervals:
+            k = colour.get((ln.key, iv), 9)
+            P = np.array([[ln.rho * math.cos(ln.phi), ln.rho * math.sin(ln.phi), z]
+                          for z in iv])
+            for M in up:
+                Q = P @ M.T
+                ax.plot(Q[:, 0], Q[:, 1], Q[:, 2], color=cmap(k % 10), lw=0.6, alpha=0.5)
+    for k, p in enumerate(g_parts):
+        if p.pose is not None:
+            ax.scatter(*p.pose.G, marker="*", s=120, color=cmap(k % 10), edgecolor="k",
+                       depthshade=False, label=f"G part {k} pose (V = {p.volume:.4g})"
+                       if k < 6 else None)
+    for p in ws.parts:
+        if p.sense == "assembly" and p.pose is not None:
+            ax.scatter(*p.pose.G, marker="x", s=30, color="k", depthshade=False)
+    upper = next((p for p in g_parts if p.upper and p.pose is not None), None)
+    if upper is not None and hasattr(mech, "pose"):
+        dr = mech.pose(upper.pose.state)
+        for leg in dr.legs:
+            ax.plot(leg[:, 0], leg[:, 1], leg[:, 2], color="k", lw=1.5)
+        tri = np.vstack([dr.B, dr.B[:1]])
+        ax.plot(tri[:, 0], tri[:, 1], tri[:, 2], color="k", lw=1.0)
+        base = np.vstack([dr.A, dr.A[:1]])
+        ax.plot(base[:, 0], base[:, 1], base[:, 2], color="0.4", lw=1.0)
+    ax.scatter([], [], [], marker="x", color="k", label="assembly part poses")
+    ax.legend(loc="upper left", fontsize=7)
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.set_zlabel("z")
+    ax.set_title(f"{mech.label()}: reachable lines (z >= 0, colour: G part) and the "
+                 "typical poses;\nthe upper G part's pose drawn", fontsize=9)
+    f = out / "view3d.png"
+    fig.savefig(f, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return f
 
 
 def cmd_workspace(args, argv) -> int:

@@ -104,12 +104,17 @@ def test_lines_match_bruteforce_grid(alpha):
     _compare_with_bruteforce(m, lines, 30, 200, 0.02)
 
 
-def test_small_workspace_invariants():
-    # a thin sector on a coarse grid: the G parts partition the volume, the upper
-    # part holds the axis fold z = L, the empty far lines are really empty
+@pytest.fixture(scope="module")
+def small_workspace():
     m = ThreeUS(10.0, math.pi / 2)
     dom = {"phi_range": (0.0, 0.05), "z_mirror": True, "multiplicity": 1}
-    ws = workspace(m, WorkspaceOptions(dphi=0.05, n_rho=3, rho_tol=4.0), domain=dom)
+    return m, workspace(m, WorkspaceOptions(dphi=0.05, n_rho=3, rho_tol=4.0), domain=dom)
+
+
+def test_small_workspace_invariants(small_workspace):
+    # a thin sector on a coarse grid: the G parts partition the volume, the upper
+    # part holds the axis fold z = L, the empty far lines are really empty
+    m, ws = small_workspace
     assert not ws.empty and ws.n_lines >= 8
     assert abs(ws.z_max - m.L) < 1e-8 and ws.z_max_at[1] == 0.0
     g = [p for p in ws.parts if p.sense == "G"]
@@ -128,6 +133,36 @@ def test_small_workspace_invariants():
     for key in ("volume", "volume_error", "z_max", "rho_max", "rho_max_at", "n_lines",
                 "seconds", "parts"):
         assert key in d
+
+
+def test_every_part_has_a_verified_typical_pose(small_workspace):
+    # each part, in both senses, carries a configuration inside it: checked here from the
+    # leg-tip geometry (not the closed-loop residual code): the three platform sides are
+    # sqrt(3) R and the tips' centroid is the pose's G, on one of the part's lines with z
+    # inside the part's interval there
+    m, ws = small_workspace
+    assert {p.sense for p in ws.parts} == {"G", "assembly"}
+    for p in ws.parts:
+        q = p.pose
+        assert q is not None, p.pose_failure
+        B = m.leg_tips(q.state)
+        sides = [np.linalg.norm(B[i] - B[j]) for i, j in ((0, 1), (1, 2), (0, 2))]
+        assert np.allclose(sides, math.sqrt(3.0) * m.R, atol=1e-9)
+        assert np.allclose(B.mean(axis=0), q.G, atol=1e-9)
+        assert np.allclose(q.G, [q.rho * math.cos(q.phi), q.rho * math.sin(q.phi), q.z],
+                           atol=1e-12)
+        assert any(key == (q.phi, q.rho) and iv[0] - 1e-12 <= q.z <= iv[1] + 1e-12
+                   for key, iv in p.members)
+        assert q.residual <= 1e-9 and np.all(np.abs(q.state) <= math.pi)
+        d = p.to_dict()["pose"]
+        assert set(d) >= {"phi", "rho", "z", "G", "u", "residual"} and len(d["u"]) == 6
+    # the upper part's pose is a configuration of the upper part, not of a lower one
+    g = [p for p in ws.parts if p.sense == "G"]
+    for p in g:
+        others = [o for o in g if o is not p]
+        key = (p.pose.phi, p.pose.rho)
+        assert not any(k == key and iv[0] <= p.pose.z <= iv[1]
+                       for o in others for k, iv in o.members)
 
 
 @pytest.mark.slow

@@ -42,6 +42,10 @@ def test_coarse_run_writes_everything(tmp_path, capsys):
     rows = (out / "lines.csv").read_text().splitlines()
     assert len(rows) > d["n_lines"] // 2
     assert (out / "section.png").stat().st_size > 0 and (out / "top.png").stat().st_size > 0
+    assert (out / "view3d.png").stat().st_size > 0
+    for p in d["parts"]:
+        assert p["pose"]["residual"] <= 1e-9 and len(p["pose"]["u"]) == 6
+        assert p["z_min"] - 1e-12 <= p["pose"]["z"] <= p["z_max"] + 1e-12
 
 
 @pytest.mark.slow
