@@ -55,14 +55,22 @@ closed-loop equations on a grid of points, no continuation).
 **Refinement and volume.** In ``rho`` each azimuth starts from a uniform grid
 and bisects every cell whose two lines differ in structure (number of
 intervals, or one of them empty) down to ``rho_tol``, so the boundary and the
-places where intervals split or merge are resolved. The volume is
+places where intervals split or merge are resolved. In ``phi``
+(``WorkspaceOptions.phi_levels``) a whole new azimuth is put halfway between
+two neighbouring azimuths whose lines at a common radius differ in structure,
+level by level: the inner integral ``int rho |I| drho`` is smooth in ``phi``
+except where the structure changes, and on the 3-US's domain, bounded by
+mirror planes, its odd derivatives vanish at both ends, so the trapezoidal rule
+in ``phi`` is exact to high order away from those places. The volume is
 ``multiplicity * int dphi int rho drho |I(phi, rho)|`` by the trapezoidal rule
 on these nodes; the error estimate is the difference from the same rule on the
-coarse level (every second azimuth, the rho nodes before the last bisection
-level).
+coarse level (every second uniform azimuth, the phi bisection but its last
+level, the rho nodes before the last bisection level).
 
 **Parts** in two senses: (a) ``"G"``: connected sets of G in ``z > 0``, from
-intervals overlapping on neighbouring lines; (b) ``"assembly"``: connected
+intervals overlapping on neighbouring lines (on an azimuth, consecutive radii;
+between consecutive azimuths, lines whose rho cells overlap, so that a line of a
+finer rho bisection has the coarser lines beside it as neighbours); (b) ``"assembly"``: connected
 sets of configurations, from the curves of neighbouring lines continued into
 each other (a state of a curve, solved on the neighbour line at the same
 height, lands on a curve of that line). Both are computed on the fundamental
@@ -132,6 +140,10 @@ class WorkspaceOptions:
         output point declared by the model (``same_output_states``; the 3-US: leg
         flips, which give a curve of the same ``z`` range) or, on a mirror domain,
         the model's ``mirror_z`` image on a curve that does not cross ``z = 0``.
+    phi_levels : int
+        Bisection levels in ``phi`` (>= 0; 0: the uniform azimuths only): a whole new
+        azimuth (its own rho grid and bisection) is put halfway between two neighbouring
+        azimuths whose lines at a common radius differ in structure, level by level.
     """
 
     dphi: float = math.radians(2.0)
@@ -148,6 +160,7 @@ class WorkspaceOptions:
     n_free_continued: int = 16
     n_heights_continued: int = 8
     twins: bool = True
+    phi_levels: int = 0
 
     def __post_init__(self):
         def pos(name, v):
@@ -172,6 +185,7 @@ class WorkspaceOptions:
         integer("workers", self.workers, 1)
         integer("n_free_continued", self.n_free_continued, 0)
         integer("n_heights_continued", self.n_heights_continued, 1)
+        integer("phi_levels", self.phi_levels, 0)
         if not isinstance(self.twins, bool):
             raise InputError(f"`twins` must be a bool, got {self.twins!r}")
 
@@ -214,7 +228,10 @@ class Line:
     components : list of Component
         The curves found.
     depth : int
-        Bisection level of the line (0: the initial uniform grid).
+        Bisection level of the line in ``rho`` (0: the initial uniform grid).
+    phi_depth : int
+        Bisection level of its azimuth (0: a uniform azimuth; see
+        ``WorkspaceOptions.phi_levels``).
     seconds : float
         Time spent on the line.
     failures : list of str
@@ -232,6 +249,7 @@ class Line:
     seconds: float = 0.0
     failures: list = field(default_factory=list)
     links: list = field(default_factory=list)
+    phi_depth: int = 0
 
     @property
     def key(self) -> tuple:
@@ -866,16 +884,45 @@ class _Union:
             self.parent[max(ra, rb)] = min(ra, rb)
 
 
+def _cells(col):
+    """The rho cell of every line of an azimuth: from halfway to the previous line to
+    halfway to the next (the first from its radius, the last to its radius)."""
+    r = [ln.rho for ln in col]
+    mids = [0.5 * (a + b) for a, b in zip(r[:-1], r[1:])]
+    return list(zip([r[0]] + mids, mids + [r[-1]]))
+
+
+def _azimuth_pairs(ca, cb):
+    """Neighbouring lines of two consecutive azimuths: lines whose rho cells overlap
+    (by more than 1e-9 of the cell; on two equal rho grids: the lines of equal radius;
+    where one azimuth is bisected finer in rho, each fine line has the coarse lines
+    beside it as neighbours)."""
+    pairs = []
+    cells_b = _cells(cb)
+    for a, (lo_a, hi_a) in zip(ca, _cells(ca)):
+        for b, (lo_b, hi_b) in zip(cb, cells_b):
+            if a.rho == b.rho:
+                pairs.append((a, b))
+            elif min(hi_a, hi_b) - max(lo_a, lo_b) > 1e-9 * max(hi_a - lo_a, hi_b - lo_b):
+                pairs.append((a, b))
+    return pairs
+
+
 def _neighbour_pairs(columns):
-    """Pairs of neighbouring lines: consecutive radii of an azimuth, and equal radii of
-    consecutive azimuths."""
+    """Pairs of neighbouring lines: consecutive radii of an azimuth, and the lines of
+    consecutive azimuths whose rho cells overlap (:func:`_azimuth_pairs`)."""
     pairs = []
     for col in columns:
         pairs += list(zip(col[:-1], col[1:]))
     for ca, cb in zip(columns[:-1], columns[1:]):
-        by_rho = {ln.rho: ln for ln in cb}
-        pairs += [(a, by_rho[a.rho]) for a in ca if a.rho in by_rho]
+        pairs += _azimuth_pairs(ca, cb)
     return pairs
+
+
+def _columns_differ(ca, cb) -> bool:
+    """Whether two azimuths' lines at a common radius differ in structure."""
+    by_rho = {ln.rho: ln for ln in cb}
+    return any(a.rho in by_rho and _structure(a) != _structure(by_rho[a.rho]) for a in ca)
 
 
 def _clip(solver, comp):
@@ -1109,7 +1156,8 @@ def workspace(mech, options: WorkspaceOptions | None = None, *, domain=None,
         domain to compute on when the model declares no symmetry (or to
         override it).
     callback : callable, optional
-        ``callback(lines_done, lines_total_estimate)`` after each azimuth.
+        ``callback(lines_done, lines_total_estimate)`` after each azimuth (the estimate
+        from the azimuths planned so far; the phi bisection adds azimuths level by level).
 
     Returns
     -------
@@ -1138,25 +1186,51 @@ def workspace(mech, options: WorkspaceOptions | None = None, *, domain=None,
     rhos = np.linspace(0.0, rho_bound, opts.n_rho + 1)
     solver = _LineSolver(mech, opts, z_mirror, z_top, window)
     axis = solver.line(float(phis[0]), 0.0, keep_samples=True)
-    jobs = [(solver, float(phi), rhos, axis) for phi in phis]
     columns = []
-    if opts.workers > 1:
-        with ProcessPoolExecutor(max_workers=opts.workers) as ex:
-            for col in ex.map(_column, jobs):
-                columns.append(col)
-                if callback is not None:
-                    callback(sum(len(c) for c in columns), len(phis))
-    else:
-        for job in jobs:
-            columns.append(_column(job))
+    planned = [0]
+    ex = ProcessPoolExecutor(max_workers=opts.workers) if opts.workers > 1 else None
+
+    def run(new_phis, level):
+        jobs = [(solver, float(phi), rhos, axis) for phi in new_phis]
+        planned[0] += len(jobs)
+        cols = ex.map(_column, jobs) if ex is not None else map(_column, jobs)
+        for col in cols:
+            for ln in col:
+                ln.phi_depth = level
+            columns.append(col)
             if callback is not None:
-                callback(sum(len(c) for c in columns), len(phis))
+                done = sum(len(c) for c in columns)
+                callback(done, int(round(done * planned[0] / len(columns))))
+
+    try:
+        run(phis, 0)
+        # bisection in phi: a new azimuth between neighbours that differ in structure
+        for level in range(1, opts.phi_levels + 1):
+            columns.sort(key=lambda c: c[0].phi)
+            new = [0.5 * (ca[0].phi + cb[0].phi) for ca, cb in zip(columns[:-1], columns[1:])
+                   if _columns_differ(ca, cb)]
+            if not new:
+                break
+            run(new, level)
+    finally:
+        if ex is not None:
+            ex.shutdown()
+    columns.sort(key=lambda c: c[0].phi)
+    phis = np.array([c[0].phi for c in columns])
     lines = [ln for col in columns for ln in col]
     max_depth = max(ln.depth for ln in lines)
     inner = [_trapezoid_rho(col, max_depth) for col in columns]
     V = mult * _trapezoid(phis, inner)
-    inner_c = [_trapezoid_rho(col, max(max_depth - 1, 0)) for col in columns[::2]]
-    phis_c = phis[::2]
+    # the coarse level: every second uniform azimuth, the azimuths of the phi bisection
+    # but its last level, the rho nodes but the last bisection level
+    max_pd = max(c[0].phi_depth for c in columns)
+    uniform_index = {float(p): i for i, p in enumerate(np.linspace(phi_range[0], phi_range[1],
+                                                                   n_phi + 1))}
+    coarse = [c for c in columns
+              if (c[0].phi_depth == 0 and uniform_index[c[0].phi] % 2 == 0)
+              or 0 < c[0].phi_depth < max_pd]
+    inner_c = [_trapezoid_rho(col, max(max_depth - 1, 0)) for col in coarse]
+    phis_c = np.array([c[0].phi for c in coarse])
     Vc = mult * _trapezoid(phis_c, inner_c)
     nonempty = [ln for ln in lines if ln.intervals]
     empty = not nonempty

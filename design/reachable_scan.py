@@ -183,7 +183,8 @@ class WorkspaceScan:
                 "bisect_tol": self.bisect_tol,
                 "grid": {"dphi": o.dphi, "n_rho": o.n_rho, "rho_tol": o.rho_tol,
                          "rho_tol_relative": self.rho_tol_relative, "n_free": o.n_free,
-                         "n_heights": o.n_heights, "n_starts": o.n_starts, "seed": o.seed},
+                         "n_heights": o.n_heights, "n_starts": o.n_starts, "seed": o.seed,
+                         "phi_levels": o.phi_levels},
                 "points": [p.to_dict() for p in self.points],
                 "seconds": self.seconds}
 

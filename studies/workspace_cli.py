@@ -94,6 +94,9 @@ def add_workspace_parser(sub) -> argparse.ArgumentParser:
                    help="initial uniform steps in rho (default: %(default)s)")
     w.add_argument("--rho-tol", default="0.02",
                    help="smallest rho cell of the bisection (default: %(default)s)")
+    w.add_argument("--phi-levels", type=int, default=0,
+                   help="bisection levels in phi where neighbouring azimuths differ in "
+                        "structure (default: %(default)s)")
     w.add_argument("--tol", default="0.005",
                    help="relative volume error asked for (default: %(default)s)")
     w.add_argument("--workers", type=int, default=1,
@@ -151,7 +154,8 @@ def _options(args):
         raise _cli.UsageError(f"--tol must be > 0, got {args.tol!r}")
     try:
         opts = WorkspaceOptions(dphi=dphi, n_rho=args.n_rho, rho_tol=rho_tol,
-                                workers=args.workers, seed=args.seed)
+                                workers=args.workers, seed=args.seed,
+                                phi_levels=args.phi_levels)
     except InputError as e:
         raise _cli.UsageError(str(e)) from None
     return opts, tol
@@ -328,6 +332,7 @@ def cmd_workspace(args, argv) -> int:
     d["params"] = mech.params
     d["seconds"] = time.perf_counter() - t0
     d["grid"] = {"dphi": opts.dphi, "n_rho": opts.n_rho, "rho_tol": opts.rho_tol,
+                 "phi_levels": opts.phi_levels, "n_azimuths": len(ws.phis),
                  "workers": opts.workers, "seed": opts.seed}
     files = [out / "workspace.json", out / "lines.csv"]
     with open(files[0], "w") as f:

@@ -247,3 +247,64 @@ def test_twins_skip_copies_not_intervals():
     assert len(a.intervals) == len(b.intervals) == 2
     for (a0, a1), (b0, b1) in zip(a.intervals, b.intervals):
         assert a0 == pytest.approx(b0, abs=1e-9) and a1 == pytest.approx(b1, abs=1e-9)
+
+
+def _synthetic_line(phi0):
+    """A stand-in for the line solver with a known reachable set: z in [0, 1] for
+    rho <= 6 at every azimuth, and an island z in [2, 3] for 7.5 <= rho <= 10.5 at phi < phi0 (around the
+    uniform rho node 9.05 of the 3-US's grid below)
+    (the inner integral jumps at phi0)."""
+    from flexkin.design.reachable import Component, Line
+
+    def line(self, phi, rho, neighbour_probes=(), depth=0, keep_samples=False):
+        iv = []
+        if rho <= 6.0:
+            iv.append((0.0, 1.0))
+        if 7.5 <= rho <= 10.5 and phi < phi0:
+            iv.append((2.0, 3.0))
+        return Line(phi=float(phi), rho=float(rho), intervals=list(iv),
+                    components=[Component(z_lo=lo, z_hi=hi) for lo, hi in iv], depth=depth)
+
+    return line
+
+
+def test_phi_bisection_resolves_a_jump_of_the_inner_integral(monkeypatch):
+    # a synthetic reachable set whose volume is known in closed form: the uniform
+    # trapezoid in phi is first order at the jump, the phi bisection puts azimuths
+    # only in the cell holding it and cuts the error by 2 per level
+    from flexkin.design import reachable
+
+    phi0 = 0.3
+    monkeypatch.setattr(reachable._LineSolver, "line", _synthetic_line(phi0))
+    exact = 36.0 / 2 + phi0 * (10.5 ** 2 - 7.5 ** 2) / 2
+    dom = {"phi_range": (0.0, 1.0), "z_mirror": True, "multiplicity": 1}
+    m = ThreeUS(10.0, math.pi / 2)
+    kw = dict(dphi=0.25, n_rho=8, rho_tol=1e-4)
+    uni = workspace(m, WorkspaceOptions(**kw), domain=dom)
+    ada = workspace(m, WorkspaceOptions(phi_levels=4, **kw), domain=dom)
+    e_uni, e_ada = abs(uni.volume - exact), abs(ada.volume - exact)
+    # the jump 27 at 0.075 from the cell's middle: the uniform error is 27 * 0.075
+    assert e_uni == pytest.approx(27 * 0.075, abs=0.02)
+    assert e_ada <= 27 * 0.25 / 2 ** 4 / 2 + 0.02 and e_ada < e_uni / 5
+    new = sorted({ln.phi for ln in ada.lines if ln.phi_depth > 0})
+    assert len(new) == 4 and all(0.25 < p < 0.5 for p in new)
+    assert ada.volume_error >= e_ada
+    # the island is a separate G part, of its own volume
+    g = sorted((p for p in ada.parts if p.sense == "G"), key=lambda p: p.volume)
+    assert len(g) == 2 and g[0].z_min == 2.0
+    assert g[0].volume == pytest.approx(phi0 * 27, abs=0.3)
+
+
+def test_azimuth_neighbours_by_overlapping_rho_cells():
+    # a line of a finer rho bisection is the neighbour of the coarse lines beside it;
+    # on equal grids only lines of equal radius are neighbours
+    from flexkin.design.reachable import Line, _azimuth_pairs
+
+    def col(phi, rhos):
+        return [Line(phi=phi, rho=r, intervals=[], components=[]) for r in rhos]
+
+    a, b = col(0.0, [0.0, 1.0, 2.0]), col(0.1, [0.0, 1.0, 2.0])
+    assert [(x.rho, y.rho) for x, y in _azimuth_pairs(a, b)] == [(0, 0), (1, 1), (2, 2)]
+    c = col(0.1, [0.0, 0.5, 1.0, 2.0])
+    got = {(x.rho, y.rho) for x, y in _azimuth_pairs(a, c)}
+    assert got == {(0, 0), (0, 0.5), (1, 0.5), (1, 1), (2, 2)}

@@ -12,6 +12,7 @@ from flexkin.studies.cli import main
     (["workspace", "--grid", "90deg"], "resolves nothing"),
     (["workspace", "--grid", "0deg"], "`dphi`"),
     (["workspace", "--tol", "-1"], "--tol"),
+    (["workspace", "--phi-levels", "-1"], "`phi_levels`"),
     (["workspace", "--param", "alpha=400deg"], "alpha"),
     (["workspace", "--scan", "alpha=1:2"], "malformed --scan"),
     (["workspace", "--scan", "beta=1:2:3"], "unknown parameter"),
