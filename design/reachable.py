@@ -70,11 +70,14 @@ level, the rho nodes before the last bisection level).
 **Parts** in two senses: (a) ``"G"``: connected sets of G in ``z > 0``, from
 intervals overlapping on neighbouring lines (on an azimuth, consecutive radii;
 between consecutive azimuths, lines whose rho cells overlap, so that a line of a
-finer rho bisection has the coarser lines beside it as neighbours); (b) ``"assembly"``: connected
-sets of configurations, from the curves of neighbouring lines continued into
-each other (a state of a curve, solved on the neighbour line at the same
-height, lands on a curve of that line). Both are computed on the fundamental
-domain.
+finer rho bisection has the coarser lines beside it as neighbours); (b)
+``"assembly"``: connected sets of configurations, from the curves of
+neighbouring lines joined by a verified continuation: a state of a curve is
+continued by the ANM along the straight segment of G to the neighbour line at
+its height, a fold on the way means no link, and the arrival is identified
+with the one curve of the neighbour line within reach of it (a continuous
+motion of the mechanism joins the two curves). Both are computed on the
+fundamental domain.
 """
 
 from __future__ import annotations
@@ -88,9 +91,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..continuation import Termination, explore, solve
+from ..continuation import Termination, continue_branch, explore, solve
 from ..errors import FlexkinError, InputError, NumericalError
-from ..models.paths import vertical
+from ..models.paths import Path, vertical
 
 __all__ = ["WorkspaceOptions", "Component", "Line", "Part", "TypicalPose", "Workspace",
            "workspace", "POSE_TOL",
@@ -237,8 +240,8 @@ class Line:
     failures : list of str
         Explorations that failed (reported, never hidden).
     links : list of ((line key, component), component)
-        Curves of neighbour lines whose states, solved on this line, landed on
-        this line's curve of the given index.
+        Curves of neighbour lines joined to this line's curve of the given index by a
+        verified continuation (:func:`_link_pair`).
     """
 
     phi: float
@@ -666,8 +669,9 @@ class _LineSolver:
         return out
 
     def line(self, phi, rho, neighbour_probes=(), depth=0, keep_samples=False) -> Line:
-        """One line. ``neighbour_probes``: ``(z, u)`` or ``(z, u, tag)``; the tag of
-        every probe that lands on a curve is recorded in ``Line.links``."""
+        """One line. ``neighbour_probes``: ``(z, u)`` or ``(z, u, tag)`` (seeds; the
+        links between lines are made by :func:`_link_pair`, not by these Newton
+        landings)."""
         t0 = time.perf_counter()
         problem = self.mech.problem(vertical(rho, phi))
         diagrams, failures, links = [], [], []
@@ -705,8 +709,6 @@ class _LineSolver:
                         failures.append(f"a branch from z = {z:.6g} stopped: "
                                         f"{b.branch.termination.value}")
                 k = len(diagrams) - 1
-            if tag not in (None, False):
-                links.append((tag, k))
         comps = [self._component(dg, failures) for dg in diagrams]
         if keep_samples:
             for c, S in zip(comps, samples):
@@ -855,15 +857,14 @@ def _column(args):
             break
         lines = sorted(lines + new, key=lambda ln: ln.rho)
         depth += 1
-    # continuation the other way: from each line to the one before it
+    # assembly links between consecutive radii, both ways, by verified continuation
     for a, b in zip(lines[:-1], lines[1:]):
-        for (tag, (_, k)) in _match(solver, b, a):
-            a.links.append((tag, k))
+        for x, (_, k) in _link_pair(solver, a, b):
+            b.links.append((x, k))
+        for x, (_, k) in _link_pair(solver, b, a):
+            a.links.append((x, k))
     for ln in lines:
         ln.links = sorted(set(ln.links), key=repr)
-        if ln.depth > 0:
-            for c in ln.components:
-                c.samples = None
     return lines
 
 
@@ -930,53 +931,102 @@ def _clip(solver, comp):
     return iv[0] if iv else None
 
 
-def _match(solver, a, b):
-    """Links from the curves of line ``a`` to those of line ``b``: the middle probe of
-    every curve of ``a``, solved on ``b`` at the same height, matched to the nearest
-    coarse sample (within 0.15, modulo the periods) of ``b``'s curves."""
-    if not b.components or any(c.samples is None for c in b.components):
-        return []
+def _segment(a, b, z):
+    """The straight path of G from line ``a`` to line ``b`` at height ``z``, ``s`` in [0, 1]."""
+    x0, y0 = a.rho * math.cos(a.phi), a.rho * math.sin(a.phi)
+    dx, dy = b.rho * math.cos(b.phi) - x0, b.rho * math.sin(b.phi) - y0
+    return Path.from_function(lambda s: (x0 + dx * s, y0 + dy * s, z + 0.0 * s),
+                              name="segment", lam_name="s")
+
+
+def _identify(solver, b, z, v):
+    """The curve of line ``b`` holding the solution ``v`` at height ``z``, or None.
+
+    Candidates are the curves whose ``z`` range holds ``z`` (and, on a mirror domain,
+    the curves not crossing ``z = 0`` whose range holds ``-z``, through the mirror
+    image); ``v`` (or a state with the same output point, or their mirror) must lie
+    within 0.15 (max-norm modulo the periods) of a candidate's coarse samples, and of
+    one candidate only.
+    """
     per = np.append(solver.periodic, False)
-    problem = solver.mech.problem(vertical(b.rho, b.phi))
-    links = []
-    for i, c in enumerate(a.components):
-        if not c.probes:
-            continue
-        z, u = c.probes[len(c.probes) // 2]
-        try:
-            v = solve(problem, z, u, tol=1e-10, maxiter=12)
-        except NumericalError:
-            continue
-        states = [v] + (list(solver.twins(v)) if solver.twins is not None else [])
-        Q = np.array([np.append(w, z) for w in states])
-        best, arg = math.inf, None
-        for j, cb in enumerate(b.components):
-            if not len(cb.samples):
+    states = [np.asarray(v, float)]
+    if solver.twins is not None:
+        states += [np.asarray(w, float) for w in solver.twins(v)]
+    queries = [(z, states)]
+    mirror = getattr(solver.mech, "mirror_z", None)
+    if solver.z_mirror and mirror is not None:
+        queries.append((-z, [np.asarray(mirror(w), float) for w in states]))
+    close = set()
+    for zq, sts in queries:
+        Q = np.array([np.append(w, zq) for w in sts])
+        for j, c in enumerate(b.components):
+            if not c.z_lo - 1e-9 <= zq <= c.z_hi + 1e-9:
                 continue
-            d = cb.samples[:, None, :] - Q[None, :, :]  # the curve or a twin of it
+            if zq != z and not (c.z_hi <= 0.0 or c.z_lo >= 0.0):
+                continue
+            if c.samples is None or not len(c.samples):
+                continue
+            d = c.samples[:, None, :] - Q[None, :, :]
             d = np.where(per, _wrap(d), d)
-            dist = float(np.min(np.max(np.abs(d), axis=2)))
-            if dist < best:
-                best, arg = dist, j
-        if arg is not None and best < 0.15:
-            links.append(((a.key, i), (b.key, arg)))
-    return links
+            if float(np.min(np.max(np.abs(d), axis=2))) < 0.15:
+                close.add(j)
+    return close.pop() if len(close) == 1 else None
 
 
-def _cross_links(solver, columns):
-    """Assembly links between consecutive azimuths, at their common radii."""
+def _link_pair(solver, a, b):
+    """Verified assembly links from the curves of line ``a`` to those of line ``b``.
+
+    From a state ``(z, u)`` of a curve of ``a`` (its probes, the middle one first), the
+    configuration is continued by the ANM (:func:`continuation.continue_branch`) along
+    the straight segment of G from ``a`` to ``b`` at height ``z``; a fold on the way (the
+    motion cannot go on along the segment) means no link from that state. A state that
+    arrives at ``b`` is Newton-polished there and identified with a curve of ``b``
+    (:func:`_identify`); the first probe that gives a link decides for its curve.
+    Every continuation is a continuous motion of the mechanism, so a link joins two
+    curves of one connected set of configurations.
+    """
+    if not a.components or not b.components:
+        return []
     links = []
-    for ca, cb in zip(columns[:-1], columns[1:]):
-        by_rho = {ln.rho: ln for ln in cb}
-        for a in ca:
-            b = by_rho.get(a.rho)
-            if b is not None:
-                links += _match(solver, a, b)
+    problem_b = None
+    for i, c in enumerate(a.components):
+        order = sorted(range(len(c.probes)), key=lambda k: abs(k - (len(c.probes) - 1) / 2))
+        for k in order:
+            z, u = c.probes[k]
+            try:
+                br = continue_branch(solver.mech.problem(_segment(a, b, z)), u, 0.0, 1,
+                                     lam_range=(-0.05, 1.0), max_steps=200)
+            except FlexkinError:
+                continue
+            if br.termination != Termination.LAM_RANGE or br.folds \
+                    or abs(float(br.end[-1]) - 1.0) > 1e-9:
+                continue
+            if problem_b is None:
+                problem_b = solver.mech.problem(vertical(b.rho, b.phi))
+            try:
+                v = solve(problem_b, z, br.end[:-1], tol=1e-11, maxiter=8)
+            except NumericalError:
+                continue
+            j = _identify(solver, b, z, v)
+            if j is not None:
+                links.append(((a.key, i), (b.key, j)))
+                break
     return links
 
 
-def _parts(solver, columns, phis, mult, top_key):
-    """Parts in the two senses (see the module notes)."""
+def _cross_task(args):
+    """Assembly links between two consecutive azimuths (both ways), for a process pool."""
+    solver, ca, cb = args
+    links = []
+    for a, b in _azimuth_pairs(ca, cb):
+        links += _link_pair(solver, a, b)
+        links += _link_pair(solver, b, a)
+    return links
+
+
+def _parts(solver, columns, phis, mult, top_key, cross_links):
+    """Parts in the two senses (see the module notes); ``cross_links``: the assembly
+    links between consecutive azimuths (:func:`_cross_task`)."""
     lines = [ln for col in columns for ln in col]
     pairs = _neighbour_pairs(columns)
     axis = [ln for ln in lines if ln.rho == 0.0]
@@ -1015,7 +1065,7 @@ def _parts(solver, columns, phis, mult, top_key):
         for i in range(min(len(a.components), len(b.components))):
             if (a.key, i) in members and (b.key, i) in members:
                 uf.union((a.key, i), (b.key, i))
-    for x, y in _cross_links(solver, columns):
+    for x, y in cross_links:
         if x in members and y in members:
             uf.union(x, y)
     out += _collect(solver, "assembly", uf, members, columns, phis, mult, top_key)
@@ -1212,10 +1262,18 @@ def workspace(mech, options: WorkspaceOptions | None = None, *, domain=None,
             if not new:
                 break
             run(new, level)
+        columns.sort(key=lambda c: c[0].phi)
+        jobs = [(solver, ca, cb) for ca, cb in zip(columns[:-1], columns[1:])]
+        cross = [x for lk in (ex.map(_cross_task, jobs) if ex is not None
+                              else map(_cross_task, jobs)) for x in lk]
     finally:
         if ex is not None:
             ex.shutdown()
-    columns.sort(key=lambda c: c[0].phi)
+    for col in columns:
+        for ln in col:
+            for c in ln.components:
+                if ln.depth > 0:
+                    c.samples = None
     phis = np.array([c[0].phi for c in columns])
     lines = [ln for col in columns for ln in col]
     max_depth = max(ln.depth for ln in lines)
@@ -1246,7 +1304,7 @@ def workspace(mech, options: WorkspaceOptions | None = None, *, domain=None,
         col = next(c for c in columns if c[0].phi == far.phi)
         after = [ln.rho for ln in col if ln.rho > far.rho]
         rbr = (far.rho, min(after) if after else math.inf)
-    parts = [] if empty else _parts(solver, columns, phis, mult, (zat, zmax))
+    parts = [] if empty else _parts(solver, columns, phis, mult, (zat, zmax), cross)
     ws = Workspace(volume=V, volume_error=abs(V - Vc), volume_coarse=Vc, z_max=zmax,
                    z_max_at=zat, rho_max=rmax, rho_max_at=rat, rho_max_bracket=rbr,
                    lines=lines, phis=phis, parts=parts, multiplicity=mult,

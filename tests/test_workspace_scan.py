@@ -129,3 +129,39 @@ def test_coarse_scan_is_symmetric_about_pi():
     for i in range(3):
         j = len(vals) - 1 - i
         assert abs(V[i] - V[j]) <= E[i] + E[j] + 1e-9 * V[i]
+
+
+def _assembly_summary(alpha, **kw):
+    from flexkin.design.reachable import workspace
+    from flexkin.design.reachable_scan import _summary
+
+    m = ThreeUS(10.0, alpha)
+    rel = kw.pop("rho_tol_relative")
+    ws = workspace(m, WorkspaceOptions(dphi=math.radians(30.0), rho_tol=rel * m.L, **kw))
+    vols = sorted((p.volume for p in ws.parts if p.sense == "assembly"), reverse=True)
+    return _summary(ws, alpha, 0.01, 2), vols
+
+
+def _check_assembly_symmetry(deg, **kw):
+    # alpha and 2 pi - alpha have the same configurations up to (t1, t2) -> (t1 + pi, -t2)
+    # (test_alpha_and_its_supplement_have_the_same_lines): the assembly parts, joined by
+    # verified continuations, must be the same, to rounding (the Newton links of the
+    # first version gave 0.118 against 0.031 at 25 / 335 deg on this grid)
+    a, va = _assembly_summary(math.radians(deg), **kw)
+    b, vb = _assembly_summary(2 * math.pi - math.radians(deg), **kw)
+    assert a.volume == pytest.approx(b.volume, rel=1e-8)
+    assert abs(a.fraction("assembly") - b.fraction("assembly")) <= 1e-8
+    assert len(va) == len(vb)
+    assert np.allclose(va, vb, rtol=1e-8, atol=1e-10 * a.volume)
+
+
+def test_assembly_parts_are_symmetric_under_alpha_to_its_supplement():
+    _check_assembly_symmetry(25.0, n_rho=4, rho_tol_relative=0.05, n_free=16, n_heights=8)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("deg", [25.0, 95.0])
+def test_assembly_parts_are_symmetric_on_the_scan_grid(deg):
+    # the grid of the measured scan (docs/workspace_scan.md): 0.120 against 0.030 at
+    # 25 / 335 deg and 0.141 against 0.109 at 95 / 265 deg with the Newton links
+    _check_assembly_symmetry(deg, n_rho=8, rho_tol_relative=0.015)
