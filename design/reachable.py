@@ -41,6 +41,10 @@ intervals (clipped to ``z >= 0`` on a mirror domain).
 A line seeded by a neighbour (every line but the first of each azimuth) takes
 fewer random guesses (``n_free_continued``, ``n_heights_continued``): the
 neighbour's curves seed the curves that continue, the random guesses the new ones.
+The random guesses of all lines of an azimuth's uniform grid (and of each level of
+its bisection) are driven in one vectorised multi-start call
+(:meth:`_LineSolver.seeds_many`; each line keeps its own random stream and its own
+seeds).
 
 A seed already on a found curve (within 0.025, modulo the joint periods, of
 the curve's dense samples) is skipped, and so is a seed whose *twin* is on one:
@@ -236,7 +240,8 @@ class Line:
         Bisection level of its azimuth (0: a uniform azimuth; see
         ``WorkspaceOptions.phi_levels``).
     seconds : float
-        Time spent on the line.
+        Time spent on the line (its share of the batched multi-start of its azimuth
+        excluded: see :meth:`_LineSolver.seeds_many`).
     failures : list of str
         Explorations that failed (reported, never hidden).
     links : list of ((line key, component), component)
@@ -647,36 +652,62 @@ class _LineSolver:
         ``z`` free, and ``n_starts`` guesses at each of ``n_heights`` stratified
         heights in ``(0, z_top)`` (``n_free_continued`` and ``n_heights_continued``
         if ``continued``: the line has a neighbour's curves as seeds too)."""
-        o = self.opts
-        n_free = o.n_free_continued if continued else o.n_free
-        n_heights = o.n_heights_continued if continued else o.n_heights
-        key = (o.seed, int(round(phi * 1e9)), int(round(rho * 1e9)))
-        rng = np.random.default_rng(abs(hash(key)) % (1 << 63))
-        xy = [rho * math.cos(phi), rho * math.sin(phi)]
-        out = []
-        if n_free:
-            zf = rng.uniform(0.0, self.z_top, n_free)
-            X = np.array([xy + [z] for z in zf])
-            G = rng.uniform(-np.pi, np.pi, (X.shape[0], self.mech.n))
-            U, ok, Xf = multistart(self.mech, X, G, iterations=o.lm_iterations, free=2)
-            out += [(float(Xf[i, 2]), U[i]) for i in np.nonzero(ok)[0]]
-        heights = (np.arange(n_heights) + rng.uniform(0.0, 1.0, n_heights)) / n_heights \
-            * self.z_top
-        X = np.repeat(np.array([xy + [z] for z in heights]), o.n_starts, axis=0)
-        G = rng.uniform(-np.pi, np.pi, (X.shape[0], self.mech.n))
-        U, ok, _ = multistart(self.mech, X, G, iterations=o.lm_iterations)
-        out += [(float(X[i, 2]), U[i]) for i in np.nonzero(ok)[0]]
-        return out
+        return self.seeds_many([(phi, rho, continued)])[0]
 
-    def line(self, phi, rho, neighbour_probes=(), depth=0, keep_samples=False) -> Line:
+    def seeds_many(self, specs):
+        """:meth:`seeds` of many lines ``[(phi, rho, continued), ...]`` at once: the same
+        guesses (each line's own random stream) in two vectorised multi-start calls,
+        whose cost is mostly per call, not per guess."""
+        o = self.opts
+        free_X, free_G, fix_X, fix_G, free_of, fix_of = [], [], [], [], [], []
+        for k, (phi, rho, continued) in enumerate(specs):
+            n_free = o.n_free_continued if continued else o.n_free
+            n_heights = o.n_heights_continued if continued else o.n_heights
+            key = (o.seed, int(round(phi * 1e9)), int(round(rho * 1e9)))
+            rng = np.random.default_rng(abs(hash(key)) % (1 << 63))
+            xy = [rho * math.cos(phi), rho * math.sin(phi)]
+            if n_free:
+                zf = rng.uniform(0.0, self.z_top, n_free)
+                free_X.append(np.array([xy + [z] for z in zf]))
+                free_G.append(rng.uniform(-np.pi, np.pi, (n_free, self.mech.n)))
+                free_of += [k] * n_free
+            heights = (np.arange(n_heights) + rng.uniform(0.0, 1.0, n_heights)) / n_heights \
+                * self.z_top
+            X = np.repeat(np.array([xy + [z] for z in heights]), o.n_starts, axis=0)
+            fix_X.append(X)
+            fix_G.append(rng.uniform(-np.pi, np.pi, (X.shape[0], self.mech.n)))
+            fix_of += [k] * X.shape[0]
+        free_out = [[] for _ in specs]
+        fix_out = [[] for _ in specs]
+        if free_X:
+            X = np.concatenate(free_X)
+            U, ok, Xf = multistart(self.mech, X, np.concatenate(free_G),
+                                   iterations=o.lm_iterations, free=2)
+            for i in np.nonzero(ok)[0]:
+                free_out[free_of[i]].append((float(Xf[i, 2]), U[i]))
+        if fix_X:
+            X = np.concatenate(fix_X)
+            U, ok, _ = multistart(self.mech, X, np.concatenate(fix_G),
+                                  iterations=o.lm_iterations)
+            for i in np.nonzero(ok)[0]:
+                fix_out[fix_of[i]].append((float(X[i, 2]), U[i]))
+        return [a + b for a, b in zip(free_out, fix_out)]
+
+    def line(self, phi, rho, neighbour_probes=(), depth=0, keep_samples=False,
+             seeds=None) -> Line:
         """One line. ``neighbour_probes``: ``(z, u)`` or ``(z, u, tag)`` (seeds; the
         links between lines are made by :func:`_link_pair`, not by these Newton
-        landings)."""
+        landings). ``seeds``: the line's :meth:`seeds`, ``{continued: [...]}``, when
+        computed beforehand (:meth:`seeds_many`)."""
         t0 = time.perf_counter()
         problem = self.mech.problem(vertical(rho, phi))
         diagrams, failures, links = [], [], []
         candidates = [(p[0], p[1], p[2] if len(p) > 2 else None) for p in neighbour_probes]
-        candidates += [(z, u, False) for z, u in self.seeds(phi, rho, bool(candidates))]
+        continued = bool(candidates)
+        own = seeds.get(continued) if seeds is not None else None
+        if own is None:
+            own = self.seeds(phi, rho, continued)
+        candidates += [(z, u, False) for z, u in own]
         seen, samples, sides = [], [], []
         for z, u, tag in candidates:
             try:
@@ -837,22 +868,30 @@ def _column(args):
     solver, phi, rhos, axis = args
     lines = []
     prev = None
+    # the multi-start seeds of the whole uniform grid in one vectorised call, for a line
+    # continued from its neighbour and for one that is not (its neighbour is empty)
+    todo = [float(r) for r in rhos if not (r == 0.0 and axis is not None)]
+    both = solver.seeds_many([(phi, r, c) for r in todo for c in (False, True)])
+    pre = {r: {False: both[2 * k], True: both[2 * k + 1]} for k, r in enumerate(todo)}
     for rho in rhos:
         if rho == 0.0 and axis is not None:  # the axis is one line for every azimuth
             prev = dataclasses.replace(axis, phi=float(phi), links=list(axis.links))
             lines.append(prev)
             continue
         prev = solver.line(phi, rho, _probes(prev) if prev is not None else [],
-                           keep_samples=True)
+                           keep_samples=True, seeds=pre[float(rho)])
         lines.append(prev)
     tol = solver.opts.rho_tol
     depth = 1
     while True:
-        new = []
-        for a, b in zip(lines[:-1], lines[1:]):
-            if _structure(a) != _structure(b) and b.rho - a.rho > tol:
-                new.append(solver.line(phi, 0.5 * (a.rho + b.rho), _probes(a) + _probes(b),
-                                       depth=depth, keep_samples=True))
+        cells = [(a, b) for a, b in zip(lines[:-1], lines[1:])
+                 if _structure(a) != _structure(b) and b.rho - a.rho > tol]
+        mids = [0.5 * (a.rho + b.rho) for a, b in cells]
+        # a bisected cell has a non-empty end: its line is continued from the neighbours
+        pre = solver.seeds_many([(phi, r, True) for r in mids]) if mids else []
+        new = [solver.line(phi, r, _probes(a) + _probes(b), depth=depth, keep_samples=True,
+                           seeds={True: sd})
+               for (a, b), r, sd in zip(cells, mids, pre)]
         if not new:
             break
         lines = sorted(lines + new, key=lambda ln: ln.rho)
@@ -973,6 +1012,17 @@ def _identify(solver, b, z, v):
     return close.pop() if len(close) == 1 else None
 
 
+_FOLD_PROBE = np.linspace(0.0, 1.0, 9)
+
+
+def _no_fold(segment, continuer) -> bool:
+    """Continuation callback: stop (False) when ``s`` stops increasing on the step: a
+    fold of the segment continuation (``ds/da`` checked at 9 points of the step)."""
+    c = segment.coeffs[1:, -1] * np.arange(1, segment.coeffs.shape[0])
+    a = _FOLD_PROBE * segment.a_max
+    return bool(np.all(np.polyval(c[::-1], a) > 0.0))
+
+
 def _link_pair(solver, a, b):
     """Verified assembly links from the curves of line ``a`` to those of line ``b``.
 
@@ -995,11 +1045,11 @@ def _link_pair(solver, a, b):
             z, u = c.probes[k]
             try:
                 br = continue_branch(solver.mech.problem(_segment(a, b, z)), u, 0.0, 1,
-                                     lam_range=(-0.05, 1.0), max_steps=200)
+                                     lam_range=(-0.05, 1.0), max_steps=200,
+                                     callback=_no_fold)
             except FlexkinError:
                 continue
-            if br.termination != Termination.LAM_RANGE or br.folds \
-                    or abs(float(br.end[-1]) - 1.0) > 1e-9:
+            if br.termination != Termination.LAM_RANGE or abs(float(br.end[-1]) - 1.0) > 1e-9:
                 continue
             if problem_b is None:
                 problem_b = solver.mech.problem(vertical(b.rho, b.phi))

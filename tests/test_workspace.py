@@ -256,7 +256,7 @@ def _synthetic_line(phi0):
     (the inner integral jumps at phi0)."""
     from flexkin.design.reachable import Component, Line
 
-    def line(self, phi, rho, neighbour_probes=(), depth=0, keep_samples=False):
+    def line(self, phi, rho, neighbour_probes=(), depth=0, keep_samples=False, seeds=None):
         iv = []
         if rho <= 6.0:
             iv.append((0.0, 1.0))
@@ -276,6 +276,7 @@ def test_phi_bisection_resolves_a_jump_of_the_inner_integral(monkeypatch):
 
     phi0 = 0.3
     monkeypatch.setattr(reachable._LineSolver, "line", _synthetic_line(phi0))
+    monkeypatch.setattr(reachable._LineSolver, "seeds_many", lambda self, specs: [[]] * len(specs))
     exact = 36.0 / 2 + phi0 * (10.5 ** 2 - 7.5 ** 2) / 2
     dom = {"phi_range": (0.0, 1.0), "z_mirror": True, "multiplicity": 1}
     m = ThreeUS(10.0, math.pi / 2)
@@ -308,3 +309,24 @@ def test_azimuth_neighbours_by_overlapping_rho_cells():
     c = col(0.1, [0.0, 0.5, 1.0, 2.0])
     got = {(x.rho, y.rho) for x, y in _azimuth_pairs(a, c)}
     assert got == {(0, 0), (0, 0.5), (1, 0.5), (1, 1), (2, 2)}
+
+
+def test_batched_seeds_are_the_seeds_of_each_line():
+    # the multi-start of many lines in one vectorised call gives each line the seeds of
+    # its own call (each guess is driven independently, from the line's own stream)
+    from flexkin.design.reachable import _LineSolver
+
+    m = ThreeUS(10.0, math.pi / 2)
+    opts = WorkspaceOptions(n_free=6, n_heights=4, n_free_continued=3, n_heights_continued=2)
+    solver = _LineSolver(m, opts, True, m.L, (-1.1 * m.L, 1.1 * m.L))
+    specs = [(0.3, 4.0, False), (0.3, 4.0, True), (0.7, 9.5, True), (0.1, 30.0, False)]
+    batch = solver.seeds_many(specs)
+    assert any(batch) and batch[3] == []  # rho = 30 is out of reach
+    for spec, got in zip(specs, batch):
+        one = solver.seeds_many([spec])[0]
+        assert len(one) == len(got)
+        for (z1, u1), (z2, u2) in zip(one, got):
+            assert z1 == pytest.approx(z2, abs=1e-12) and np.allclose(u1, u2, atol=1e-10)
+        for z, u in got:  # and they are solutions
+            X = [spec[1] * math.cos(spec[0]), spec[1] * math.sin(spec[0]), z]
+            assert np.linalg.norm(m.constraints(list(u), X)) <= 1e-8
