@@ -55,10 +55,13 @@ __all__ = ["add_workspace_parser", "cmd_workspace", "cmd_scan"]
 WORKSPACE_EPILOG = """\
 grid: --grid is the azimuth step over the fundamental domain (3-US: 0 <= phi <= 60deg,
 z >= 0, times 12); in rho a uniform grid of --n-rho steps up to the model's radial reach,
-bisected down to --rho-tol where the number of z intervals changes between neighbours.
-The volume error estimate compares with the coarse level (every second azimuth, one
-bisection level fewer); --tol is the relative error asked for: the result says
-"converged": false when the estimate exceeds it.
+bisected down to --rho-tol where the number of z intervals changes between neighbours;
+--phi-levels N bisects in phi N times between azimuths whose lines at a common radius
+differ in structure. The volume error estimate compares with the coarse level (every
+second uniform azimuth, one bisection level fewer in rho and in phi); --tol is the
+relative error asked for: the result says "converged": false when the estimate exceeds it.
+Every part has a typical pose (joint state and G, closed-loop residual <= 1e-9), marked
+in DIR/view3d.png.
 
 examples:
   flexkin workspace three-us --param R=10 --param alpha=90deg --grid 10deg --out out/ws
@@ -83,7 +86,7 @@ def add_workspace_parser(sub) -> argparse.ArgumentParser:
         "workspace", help="reachable workspace of the output point: volume, parts, figures",
         description="Compute the reachable workspace of MODEL's output point on a grid of\n"
                     "vertical lines and write DIR/workspace.json, DIR/lines.csv,\n"
-                    "DIR/section.png and DIR/top.png.",
+                    "DIR/section.png, DIR/top.png and DIR/view3d.png.",
         epilog=WORKSPACE_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     w.add_argument("model", metavar="MODEL", nargs="?", default="three-us",
                    help=f"model name (default: %(default)s; {models_help})")
