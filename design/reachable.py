@@ -41,6 +41,10 @@ intervals (clipped to ``z >= 0`` on a mirror domain).
 A line seeded by a neighbour (every line but the first of each azimuth) takes
 fewer random guesses (``n_free_continued``, ``n_heights_continued``): the
 neighbour's curves seed the curves that continue, the random guesses the new ones.
+The random guesses of all lines of an azimuth's uniform grid (and of each level of
+its bisection) are driven in one vectorised multi-start call
+(:meth:`_LineSolver.seeds_many`; each line keeps its own random stream and its own
+seeds).
 
 A seed already on a found curve (within 0.025, modulo the joint periods, of
 the curve's dense samples) is skipped, and so is a seed whose *twin* is on one:
@@ -55,18 +59,29 @@ closed-loop equations on a grid of points, no continuation).
 **Refinement and volume.** In ``rho`` each azimuth starts from a uniform grid
 and bisects every cell whose two lines differ in structure (number of
 intervals, or one of them empty) down to ``rho_tol``, so the boundary and the
-places where intervals split or merge are resolved. The volume is
+places where intervals split or merge are resolved. In ``phi``
+(``WorkspaceOptions.phi_levels``) a whole new azimuth is put halfway between
+two neighbouring azimuths whose lines at a common radius differ in structure,
+level by level: the inner integral ``int rho |I| drho`` is smooth in ``phi``
+except where the structure changes, and on the 3-US's domain, bounded by
+mirror planes, its odd derivatives vanish at both ends, so the trapezoidal rule
+in ``phi`` is exact to high order away from those places. The volume is
 ``multiplicity * int dphi int rho drho |I(phi, rho)|`` by the trapezoidal rule
 on these nodes; the error estimate is the difference from the same rule on the
-coarse level (every second azimuth, the rho nodes before the last bisection
-level).
+coarse level (every second uniform azimuth, the phi bisection but its last
+level, the rho nodes before the last bisection level).
 
 **Parts** in two senses: (a) ``"G"``: connected sets of G in ``z > 0``, from
-intervals overlapping on neighbouring lines; (b) ``"assembly"``: connected
-sets of configurations, from the curves of neighbouring lines continued into
-each other (a state of a curve, solved on the neighbour line at the same
-height, lands on a curve of that line). Both are computed on the fundamental
-domain.
+intervals overlapping on neighbouring lines (on an azimuth, consecutive radii;
+between consecutive azimuths, lines whose rho cells overlap, so that a line of a
+finer rho bisection has the coarser lines beside it as neighbours); (b)
+``"assembly"``: connected sets of configurations, from the curves of
+neighbouring lines joined by a verified continuation: a state of a curve is
+continued by the ANM along the straight segment of G to the neighbour line at
+its height, a fold on the way means no link, and the arrival is identified
+with the one curve of the neighbour line within reach of it (a continuous
+motion of the mechanism joins the two curves). Both are computed on the
+fundamental domain.
 """
 
 from __future__ import annotations
@@ -80,11 +95,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..continuation import Termination, explore, solve
+from ..continuation import Termination, continue_branch, explore, solve
 from ..errors import FlexkinError, InputError, NumericalError
-from ..models.paths import vertical
+from ..models.paths import Path, vertical
 
-__all__ = ["WorkspaceOptions", "Component", "Line", "Part", "Workspace", "workspace",
+__all__ = ["WorkspaceOptions", "Component", "Line", "Part", "TypicalPose", "Workspace",
+           "workspace", "POSE_TOL",
            "compute_line", "check_symmetry", "multistart", "reachable_bruteforce"]
 
 log = logging.getLogger(__name__)
@@ -131,6 +147,10 @@ class WorkspaceOptions:
         output point declared by the model (``same_output_states``; the 3-US: leg
         flips, which give a curve of the same ``z`` range) or, on a mirror domain,
         the model's ``mirror_z`` image on a curve that does not cross ``z = 0``.
+    phi_levels : int
+        Bisection levels in ``phi`` (>= 0; 0: the uniform azimuths only): a whole new
+        azimuth (its own rho grid and bisection) is put halfway between two neighbouring
+        azimuths whose lines at a common radius differ in structure, level by level.
     """
 
     dphi: float = math.radians(2.0)
@@ -147,6 +167,7 @@ class WorkspaceOptions:
     n_free_continued: int = 16
     n_heights_continued: int = 8
     twins: bool = True
+    phi_levels: int = 0
 
     def __post_init__(self):
         def pos(name, v):
@@ -171,6 +192,7 @@ class WorkspaceOptions:
         integer("workers", self.workers, 1)
         integer("n_free_continued", self.n_free_continued, 0)
         integer("n_heights_continued", self.n_heights_continued, 1)
+        integer("phi_levels", self.phi_levels, 0)
         if not isinstance(self.twins, bool):
             raise InputError(f"`twins` must be a bool, got {self.twins!r}")
 
@@ -213,14 +235,18 @@ class Line:
     components : list of Component
         The curves found.
     depth : int
-        Bisection level of the line (0: the initial uniform grid).
+        Bisection level of the line in ``rho`` (0: the initial uniform grid).
+    phi_depth : int
+        Bisection level of its azimuth (0: a uniform azimuth; see
+        ``WorkspaceOptions.phi_levels``).
     seconds : float
-        Time spent on the line.
+        Time spent on the line (its share of the batched multi-start of its azimuth
+        excluded: see :meth:`_LineSolver.seeds_many`).
     failures : list of str
         Explorations that failed (reported, never hidden).
     links : list of ((line key, component), component)
-        Curves of neighbour lines whose states, solved on this line, landed on
-        this line's curve of the given index.
+        Curves of neighbour lines joined to this line's curve of the given index by a
+        verified continuation (:func:`_link_pair`).
     """
 
     phi: float
@@ -231,6 +257,7 @@ class Line:
     seconds: float = 0.0
     failures: list = field(default_factory=list)
     links: list = field(default_factory=list)
+    phi_depth: int = 0
 
     @property
     def key(self) -> tuple:
@@ -240,6 +267,42 @@ class Line:
     def length(self) -> float:
         """Total length of the intervals."""
         return float(sum(hi - lo for lo, hi in self.intervals))
+
+
+#: residual 2-norm of the closed-loop equations under which a typical pose is verified
+POSE_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class TypicalPose:
+    """A configuration inside a part: a verified solution of the closed-loop equations.
+
+    Attributes
+    ----------
+    phi, rho, z : float
+        Its line and height (a line of the part, ``z`` inside the part's interval there).
+    G : ndarray (3,)
+        The output point ``(rho cos phi, rho sin phi, z)``.
+    state : ndarray (n,)
+        The joint state ``u``.
+    residual : float
+        2-norm of ``mech.constraints(state, G)`` (at most :data:`POSE_TOL`).
+    distance : float
+        Distance of ``G`` from the part's centroid on the fundamental domain.
+    """
+
+    phi: float
+    rho: float
+    z: float
+    G: np.ndarray
+    state: np.ndarray
+    residual: float
+    distance: float
+
+    def to_dict(self) -> dict:
+        return {"phi": self.phi, "rho": self.rho, "z": self.z, "G": self.G.tolist(),
+                "u": self.state.tolist(), "residual": self.residual,
+                "distance_to_centroid": self.distance}
 
 
 @dataclass
@@ -255,8 +318,10 @@ class Part:
         Its ranges on the fundamental domain.
     upper : bool
         Whether it holds the highest reachable point.
-    pose : (float, float, float)
-        A typical point ``(phi, rho, z)`` of it.
+    pose : TypicalPose or None
+        A configuration inside it, verified (:func:`_typical_pose`): on the member line
+        nearest the part's centroid that holds a state of the part; None only if no state
+        of the part could be verified (then ``pose_failure`` says why).
     n_lines : int
         Lines it crosses.
     members : list of ((phi, rho), (z_lo, z_hi))
@@ -270,14 +335,20 @@ class Part:
     rho_min: float
     rho_max: float
     upper: bool
-    pose: tuple
+    pose: TypicalPose | None
     n_lines: int
     members: list = field(default_factory=list, repr=False)
+    pose_failure: str = ""
 
     def to_dict(self) -> dict:
-        return {"sense": self.sense, "volume": self.volume, "z_min": self.z_min,
-                "z_max": self.z_max, "rho_min": self.rho_min, "rho_max": self.rho_max,
-                "upper": bool(self.upper), "pose": list(self.pose), "n_lines": self.n_lines}
+        d = {"sense": self.sense, "volume": self.volume, "z_min": self.z_min,
+             "z_max": self.z_max, "rho_min": self.rho_min, "rho_max": self.rho_max,
+             "upper": bool(self.upper),
+             "pose": self.pose.to_dict() if self.pose is not None else None,
+             "n_lines": self.n_lines}
+        if self.pose is None:
+            d["pose_failure"] = self.pose_failure
+        return d
 
 
 @dataclass
@@ -581,35 +652,62 @@ class _LineSolver:
         ``z`` free, and ``n_starts`` guesses at each of ``n_heights`` stratified
         heights in ``(0, z_top)`` (``n_free_continued`` and ``n_heights_continued``
         if ``continued``: the line has a neighbour's curves as seeds too)."""
-        o = self.opts
-        n_free = o.n_free_continued if continued else o.n_free
-        n_heights = o.n_heights_continued if continued else o.n_heights
-        key = (o.seed, int(round(phi * 1e9)), int(round(rho * 1e9)))
-        rng = np.random.default_rng(abs(hash(key)) % (1 << 63))
-        xy = [rho * math.cos(phi), rho * math.sin(phi)]
-        out = []
-        if n_free:
-            zf = rng.uniform(0.0, self.z_top, n_free)
-            X = np.array([xy + [z] for z in zf])
-            G = rng.uniform(-np.pi, np.pi, (X.shape[0], self.mech.n))
-            U, ok, Xf = multistart(self.mech, X, G, iterations=o.lm_iterations, free=2)
-            out += [(float(Xf[i, 2]), U[i]) for i in np.nonzero(ok)[0]]
-        heights = (np.arange(n_heights) + rng.uniform(0.0, 1.0, n_heights)) / n_heights \
-            * self.z_top
-        X = np.repeat(np.array([xy + [z] for z in heights]), o.n_starts, axis=0)
-        G = rng.uniform(-np.pi, np.pi, (X.shape[0], self.mech.n))
-        U, ok, _ = multistart(self.mech, X, G, iterations=o.lm_iterations)
-        out += [(float(X[i, 2]), U[i]) for i in np.nonzero(ok)[0]]
-        return out
+        return self.seeds_many([(phi, rho, continued)])[0]
 
-    def line(self, phi, rho, neighbour_probes=(), depth=0, keep_samples=False) -> Line:
-        """One line. ``neighbour_probes``: ``(z, u)`` or ``(z, u, tag)``; the tag of
-        every probe that lands on a curve is recorded in ``Line.links``."""
+    def seeds_many(self, specs):
+        """:meth:`seeds` of many lines ``[(phi, rho, continued), ...]`` at once: the same
+        guesses (each line's own random stream) in two vectorised multi-start calls,
+        whose cost is mostly per call, not per guess."""
+        o = self.opts
+        free_X, free_G, fix_X, fix_G, free_of, fix_of = [], [], [], [], [], []
+        for k, (phi, rho, continued) in enumerate(specs):
+            n_free = o.n_free_continued if continued else o.n_free
+            n_heights = o.n_heights_continued if continued else o.n_heights
+            key = (o.seed, int(round(phi * 1e9)), int(round(rho * 1e9)))
+            rng = np.random.default_rng(abs(hash(key)) % (1 << 63))
+            xy = [rho * math.cos(phi), rho * math.sin(phi)]
+            if n_free:
+                zf = rng.uniform(0.0, self.z_top, n_free)
+                free_X.append(np.array([xy + [z] for z in zf]))
+                free_G.append(rng.uniform(-np.pi, np.pi, (n_free, self.mech.n)))
+                free_of += [k] * n_free
+            heights = (np.arange(n_heights) + rng.uniform(0.0, 1.0, n_heights)) / n_heights \
+                * self.z_top
+            X = np.repeat(np.array([xy + [z] for z in heights]), o.n_starts, axis=0)
+            fix_X.append(X)
+            fix_G.append(rng.uniform(-np.pi, np.pi, (X.shape[0], self.mech.n)))
+            fix_of += [k] * X.shape[0]
+        free_out = [[] for _ in specs]
+        fix_out = [[] for _ in specs]
+        if free_X:
+            X = np.concatenate(free_X)
+            U, ok, Xf = multistart(self.mech, X, np.concatenate(free_G),
+                                   iterations=o.lm_iterations, free=2)
+            for i in np.nonzero(ok)[0]:
+                free_out[free_of[i]].append((float(Xf[i, 2]), U[i]))
+        if fix_X:
+            X = np.concatenate(fix_X)
+            U, ok, _ = multistart(self.mech, X, np.concatenate(fix_G),
+                                  iterations=o.lm_iterations)
+            for i in np.nonzero(ok)[0]:
+                fix_out[fix_of[i]].append((float(X[i, 2]), U[i]))
+        return [a + b for a, b in zip(free_out, fix_out)]
+
+    def line(self, phi, rho, neighbour_probes=(), depth=0, keep_samples=False,
+             seeds=None) -> Line:
+        """One line. ``neighbour_probes``: ``(z, u)`` or ``(z, u, tag)`` (seeds; the
+        links between lines are made by :func:`_link_pair`, not by these Newton
+        landings). ``seeds``: the line's :meth:`seeds`, ``{continued: [...]}``, when
+        computed beforehand (:meth:`seeds_many`)."""
         t0 = time.perf_counter()
         problem = self.mech.problem(vertical(rho, phi))
         diagrams, failures, links = [], [], []
         candidates = [(p[0], p[1], p[2] if len(p) > 2 else None) for p in neighbour_probes]
-        candidates += [(z, u, False) for z, u in self.seeds(phi, rho, bool(candidates))]
+        continued = bool(candidates)
+        own = seeds.get(continued) if seeds is not None else None
+        if own is None:
+            own = self.seeds(phi, rho, continued)
+        candidates += [(z, u, False) for z, u in own]
         seen, samples, sides = [], [], []
         for z, u, tag in candidates:
             try:
@@ -642,8 +740,6 @@ class _LineSolver:
                         failures.append(f"a branch from z = {z:.6g} stopped: "
                                         f"{b.branch.termination.value}")
                 k = len(diagrams) - 1
-            if tag not in (None, False):
-                links.append((tag, k))
         comps = [self._component(dg, failures) for dg in diagrams]
         if keep_samples:
             for c, S in zip(comps, samples):
@@ -772,35 +868,42 @@ def _column(args):
     solver, phi, rhos, axis = args
     lines = []
     prev = None
+    # the multi-start seeds of the whole uniform grid in one vectorised call, for a line
+    # continued from its neighbour and for one that is not (its neighbour is empty)
+    todo = [float(r) for r in rhos if not (r == 0.0 and axis is not None)]
+    both = solver.seeds_many([(phi, r, c) for r in todo for c in (False, True)])
+    pre = {r: {False: both[2 * k], True: both[2 * k + 1]} for k, r in enumerate(todo)}
     for rho in rhos:
         if rho == 0.0 and axis is not None:  # the axis is one line for every azimuth
             prev = dataclasses.replace(axis, phi=float(phi), links=list(axis.links))
             lines.append(prev)
             continue
         prev = solver.line(phi, rho, _probes(prev) if prev is not None else [],
-                           keep_samples=True)
+                           keep_samples=True, seeds=pre[float(rho)])
         lines.append(prev)
     tol = solver.opts.rho_tol
     depth = 1
     while True:
-        new = []
-        for a, b in zip(lines[:-1], lines[1:]):
-            if _structure(a) != _structure(b) and b.rho - a.rho > tol:
-                new.append(solver.line(phi, 0.5 * (a.rho + b.rho), _probes(a) + _probes(b),
-                                       depth=depth, keep_samples=True))
+        cells = [(a, b) for a, b in zip(lines[:-1], lines[1:])
+                 if _structure(a) != _structure(b) and b.rho - a.rho > tol]
+        mids = [0.5 * (a.rho + b.rho) for a, b in cells]
+        # a bisected cell has a non-empty end: its line is continued from the neighbours
+        pre = solver.seeds_many([(phi, r, True) for r in mids]) if mids else []
+        new = [solver.line(phi, r, _probes(a) + _probes(b), depth=depth, keep_samples=True,
+                           seeds={True: sd})
+               for (a, b), r, sd in zip(cells, mids, pre)]
         if not new:
             break
         lines = sorted(lines + new, key=lambda ln: ln.rho)
         depth += 1
-    # continuation the other way: from each line to the one before it
+    # assembly links between consecutive radii, both ways, by verified continuation
     for a, b in zip(lines[:-1], lines[1:]):
-        for (tag, (_, k)) in _match(solver, b, a):
-            a.links.append((tag, k))
+        for x, (_, k) in _link_pair(solver, a, b):
+            b.links.append((x, k))
+        for x, (_, k) in _link_pair(solver, b, a):
+            a.links.append((x, k))
     for ln in lines:
         ln.links = sorted(set(ln.links), key=repr)
-        if ln.depth > 0:
-            for c in ln.components:
-                c.samples = None
     return lines
 
 
@@ -821,16 +924,45 @@ class _Union:
             self.parent[max(ra, rb)] = min(ra, rb)
 
 
+def _cells(col):
+    """The rho cell of every line of an azimuth: from halfway to the previous line to
+    halfway to the next (the first from its radius, the last to its radius)."""
+    r = [ln.rho for ln in col]
+    mids = [0.5 * (a + b) for a, b in zip(r[:-1], r[1:])]
+    return list(zip([r[0]] + mids, mids + [r[-1]]))
+
+
+def _azimuth_pairs(ca, cb):
+    """Neighbouring lines of two consecutive azimuths: lines whose rho cells overlap
+    (by more than 1e-9 of the cell; on two equal rho grids: the lines of equal radius;
+    where one azimuth is bisected finer in rho, each fine line has the coarse lines
+    beside it as neighbours)."""
+    pairs = []
+    cells_b = _cells(cb)
+    for a, (lo_a, hi_a) in zip(ca, _cells(ca)):
+        for b, (lo_b, hi_b) in zip(cb, cells_b):
+            if a.rho == b.rho:
+                pairs.append((a, b))
+            elif min(hi_a, hi_b) - max(lo_a, lo_b) > 1e-9 * max(hi_a - lo_a, hi_b - lo_b):
+                pairs.append((a, b))
+    return pairs
+
+
 def _neighbour_pairs(columns):
-    """Pairs of neighbouring lines: consecutive radii of an azimuth, and equal radii of
-    consecutive azimuths."""
+    """Pairs of neighbouring lines: consecutive radii of an azimuth, and the lines of
+    consecutive azimuths whose rho cells overlap (:func:`_azimuth_pairs`)."""
     pairs = []
     for col in columns:
         pairs += list(zip(col[:-1], col[1:]))
     for ca, cb in zip(columns[:-1], columns[1:]):
-        by_rho = {ln.rho: ln for ln in cb}
-        pairs += [(a, by_rho[a.rho]) for a in ca if a.rho in by_rho]
+        pairs += _azimuth_pairs(ca, cb)
     return pairs
+
+
+def _columns_differ(ca, cb) -> bool:
+    """Whether two azimuths' lines at a common radius differ in structure."""
+    by_rho = {ln.rho: ln for ln in cb}
+    return any(a.rho in by_rho and _structure(a) != _structure(by_rho[a.rho]) for a in ca)
 
 
 def _clip(solver, comp):
@@ -838,53 +970,113 @@ def _clip(solver, comp):
     return iv[0] if iv else None
 
 
-def _match(solver, a, b):
-    """Links from the curves of line ``a`` to those of line ``b``: the middle probe of
-    every curve of ``a``, solved on ``b`` at the same height, matched to the nearest
-    coarse sample (within 0.15, modulo the periods) of ``b``'s curves."""
-    if not b.components or any(c.samples is None for c in b.components):
-        return []
+def _segment(a, b, z):
+    """The straight path of G from line ``a`` to line ``b`` at height ``z``, ``s`` in [0, 1]."""
+    x0, y0 = a.rho * math.cos(a.phi), a.rho * math.sin(a.phi)
+    dx, dy = b.rho * math.cos(b.phi) - x0, b.rho * math.sin(b.phi) - y0
+    return Path.from_function(lambda s: (x0 + dx * s, y0 + dy * s, z + 0.0 * s),
+                              name="segment", lam_name="s")
+
+
+def _identify(solver, b, z, v):
+    """The curve of line ``b`` holding the solution ``v`` at height ``z``, or None.
+
+    Candidates are the curves whose ``z`` range holds ``z`` (and, on a mirror domain,
+    the curves not crossing ``z = 0`` whose range holds ``-z``, through the mirror
+    image); ``v`` (or a state with the same output point, or their mirror) must lie
+    within 0.15 (max-norm modulo the periods) of a candidate's coarse samples, and of
+    one candidate only.
+    """
     per = np.append(solver.periodic, False)
-    problem = solver.mech.problem(vertical(b.rho, b.phi))
-    links = []
-    for i, c in enumerate(a.components):
-        if not c.probes:
-            continue
-        z, u = c.probes[len(c.probes) // 2]
-        try:
-            v = solve(problem, z, u, tol=1e-10, maxiter=12)
-        except NumericalError:
-            continue
-        states = [v] + (list(solver.twins(v)) if solver.twins is not None else [])
-        Q = np.array([np.append(w, z) for w in states])
-        best, arg = math.inf, None
-        for j, cb in enumerate(b.components):
-            if not len(cb.samples):
+    states = [np.asarray(v, float)]
+    if solver.twins is not None:
+        states += [np.asarray(w, float) for w in solver.twins(v)]
+    queries = [(z, states)]
+    mirror = getattr(solver.mech, "mirror_z", None)
+    if solver.z_mirror and mirror is not None:
+        queries.append((-z, [np.asarray(mirror(w), float) for w in states]))
+    close = set()
+    for zq, sts in queries:
+        Q = np.array([np.append(w, zq) for w in sts])
+        for j, c in enumerate(b.components):
+            if not c.z_lo - 1e-9 <= zq <= c.z_hi + 1e-9:
                 continue
-            d = cb.samples[:, None, :] - Q[None, :, :]  # the curve or a twin of it
+            if zq != z and not (c.z_hi <= 0.0 or c.z_lo >= 0.0):
+                continue
+            if c.samples is None or not len(c.samples):
+                continue
+            d = c.samples[:, None, :] - Q[None, :, :]
             d = np.where(per, _wrap(d), d)
-            dist = float(np.min(np.max(np.abs(d), axis=2)))
-            if dist < best:
-                best, arg = dist, j
-        if arg is not None and best < 0.15:
-            links.append(((a.key, i), (b.key, arg)))
-    return links
+            if float(np.min(np.max(np.abs(d), axis=2))) < 0.15:
+                close.add(j)
+    return close.pop() if len(close) == 1 else None
 
 
-def _cross_links(solver, columns):
-    """Assembly links between consecutive azimuths, at their common radii."""
+_FOLD_PROBE = np.linspace(0.0, 1.0, 9)
+
+
+def _no_fold(segment, continuer) -> bool:
+    """Continuation callback: stop (False) when ``s`` stops increasing on the step: a
+    fold of the segment continuation (``ds/da`` checked at 9 points of the step)."""
+    c = segment.coeffs[1:, -1] * np.arange(1, segment.coeffs.shape[0])
+    a = _FOLD_PROBE * segment.a_max
+    return bool(np.all(np.polyval(c[::-1], a) > 0.0))
+
+
+def _link_pair(solver, a, b):
+    """Verified assembly links from the curves of line ``a`` to those of line ``b``.
+
+    From a state ``(z, u)`` of a curve of ``a`` (its probes, the middle one first), the
+    configuration is continued by the ANM (:func:`continuation.continue_branch`) along
+    the straight segment of G from ``a`` to ``b`` at height ``z``; a fold on the way (the
+    motion cannot go on along the segment) means no link from that state. A state that
+    arrives at ``b`` is Newton-polished there and identified with a curve of ``b``
+    (:func:`_identify`); the first probe that gives a link decides for its curve.
+    Every continuation is a continuous motion of the mechanism, so a link joins two
+    curves of one connected set of configurations.
+    """
+    if not a.components or not b.components:
+        return []
     links = []
-    for ca, cb in zip(columns[:-1], columns[1:]):
-        by_rho = {ln.rho: ln for ln in cb}
-        for a in ca:
-            b = by_rho.get(a.rho)
-            if b is not None:
-                links += _match(solver, a, b)
+    problem_b = None
+    for i, c in enumerate(a.components):
+        order = sorted(range(len(c.probes)), key=lambda k: abs(k - (len(c.probes) - 1) / 2))
+        for k in order:
+            z, u = c.probes[k]
+            try:
+                br = continue_branch(solver.mech.problem(_segment(a, b, z)), u, 0.0, 1,
+                                     lam_range=(-0.05, 1.0), max_steps=200,
+                                     callback=_no_fold)
+            except FlexkinError:
+                continue
+            if br.termination != Termination.LAM_RANGE or abs(float(br.end[-1]) - 1.0) > 1e-9:
+                continue
+            if problem_b is None:
+                problem_b = solver.mech.problem(vertical(b.rho, b.phi))
+            try:
+                v = solve(problem_b, z, br.end[:-1], tol=1e-11, maxiter=8)
+            except NumericalError:
+                continue
+            j = _identify(solver, b, z, v)
+            if j is not None:
+                links.append(((a.key, i), (b.key, j)))
+                break
     return links
 
 
-def _parts(solver, columns, phis, mult, top_key):
-    """Parts in the two senses (see the module notes)."""
+def _cross_task(args):
+    """Assembly links between two consecutive azimuths (both ways), for a process pool."""
+    solver, ca, cb = args
+    links = []
+    for a, b in _azimuth_pairs(ca, cb):
+        links += _link_pair(solver, a, b)
+        links += _link_pair(solver, b, a)
+    return links
+
+
+def _parts(solver, columns, phis, mult, top_key, cross_links):
+    """Parts in the two senses (see the module notes); ``cross_links``: the assembly
+    links between consecutive azimuths (:func:`_cross_task`)."""
     lines = [ln for col in columns for ln in col]
     pairs = _neighbour_pairs(columns)
     axis = [ln for ln in lines if ln.rho == 0.0]
@@ -905,7 +1097,7 @@ def _parts(solver, columns, phis, mult, top_key):
     for a, b in zip(axis[:-1], axis[1:]):
         for i in range(min(len(a.intervals), len(b.intervals))):
             uf.union((a.key, i), (b.key, i))
-    out += _collect("G", uf, members, columns, phis, mult, top_key)
+    out += _collect(solver, "G", uf, members, columns, phis, mult, top_key)
     # (b) assembly modes: curves continued into each other
     uf = _Union()
     members = {}
@@ -923,19 +1115,94 @@ def _parts(solver, columns, phis, mult, top_key):
         for i in range(min(len(a.components), len(b.components))):
             if (a.key, i) in members and (b.key, i) in members:
                 uf.union((a.key, i), (b.key, i))
-    for x, y in _cross_links(solver, columns):
+    for x, y in cross_links:
         if x in members and y in members:
             uf.union(x, y)
-    out += _collect("assembly", uf, members, columns, phis, mult, top_key)
+    out += _collect(solver, "assembly", uf, members, columns, phis, mult, top_key)
     return out
 
 
-def _collect(sense, uf, members, columns, phis, mult, top_key):
+def _pose_candidates(solver, sense, node, ln, iv):
+    """States ``(z, u)`` of the part on the member ``node`` = (line key, index) with ``z``
+    inside its interval ``iv``: the probes of the member's curve (assembly sense) or of
+    every curve of the line inside the interval (G sense), a curve below ``z = 0`` on a
+    mirror domain through its mirror image."""
+    if sense == "assembly":
+        comps = [ln.components[node[1]]]
+    else:
+        comps = []
+        for c in ln.components:
+            ivc = _clip(solver, c)
+            if ivc is not None and max(ivc[0], iv[0]) <= min(ivc[1], iv[1]):
+                comps.append(c)
+    mirror = getattr(solver.mech, "mirror_z", None)
+    out = []
+    for c in comps:
+        flip = solver.z_mirror and c.z_hi <= 0.0 and c.z_lo < 0.0
+        for z, u in c.probes:
+            if flip:
+                if mirror is None:
+                    continue
+                z, u = -z, np.asarray(mirror(np.asarray(u, float)), float)
+            if iv[0] - 1e-12 <= z <= iv[1] + 1e-12:
+                out.append((float(z), np.asarray(u, float)))
+    return out
+
+
+def _typical_pose(solver, sense, nodes):
+    """A verified configuration of a part near its centroid (see :class:`TypicalPose`).
+
+    The centroid is the volume-weighted mean (weight ``rho * |interval|``) of the members'
+    interval midpoints on the fundamental domain; the states of the part on its member
+    lines (curve probes, see :func:`_pose_candidates`) are tried in order of their
+    distance to it, each polished by Newton at its own height, and the first whose
+    polish stays within 1e-6 of it, with a closed-loop residual <= :data:`POSE_TOL` at
+    ``G`` inside the member's interval, is returned. Returns ``(pose or None, reason)``.
+    """
+    P = np.array([[ln.rho * math.cos(ln.phi), ln.rho * math.sin(ln.phi),
+                   0.5 * (iv[0] + iv[1])] for _, ln, iv in nodes])
+    w = np.array([ln.rho * (iv[1] - iv[0]) for _, ln, iv in nodes])
+    w = w if w.sum() > 0 else np.ones(len(nodes))
+    centre = (w[:, None] * P).sum(0) / w.sum()
+    cands = []
+    for node, ln, iv in nodes:
+        for z, u in _pose_candidates(solver, sense, node, ln, iv):
+            X = np.array([ln.rho * math.cos(ln.phi), ln.rho * math.sin(ln.phi), z])
+            cands.append((float(np.linalg.norm(X - centre)), ln, iv, z, u, X))
+    if not cands:
+        return None, "no state of the part was kept on its lines (no curve probes)"
+    cands.sort(key=lambda t: t[0])
+    reason = ""
+    for dist, ln, iv, z, u, X in cands[:12]:
+        try:
+            v = solve(solver.mech.problem(vertical(ln.rho, ln.phi)), z, u, tol=1e-12,
+                      maxiter=8)
+        except NumericalError as e:
+            reason = f"Newton polish failed: {e}"
+            continue
+        d = np.where(solver.periodic, _wrap(v - u), v - u)
+        if float(np.max(np.abs(d))) > 1e-6:
+            reason = "the Newton polish left the curve's state"
+            continue
+        v = np.where(solver.periodic, _wrap(v), v)  # the joint angles in [-pi, pi)
+        res = float(np.linalg.norm(np.asarray(solver.mech.constraints(list(v), list(X)),
+                                              float)))
+        if not (res <= POSE_TOL and iv[0] - 1e-12 <= z <= iv[1] + 1e-12):
+            reason = f"closed-loop residual {res:.3g} > {POSE_TOL:g}"
+            continue
+        return TypicalPose(phi=float(ln.phi), rho=float(ln.rho), z=float(z), G=X,
+                           state=np.asarray(v, float), residual=res, distance=dist), ""
+    return None, reason
+
+
+def _collect(solver, sense, uf, members, columns, phis, mult, top_key):
     groups = {}
+    keyed = {}
     for node, (ln, iv) in members.items():
         groups.setdefault(uf.find(node), []).append((ln, iv))
+        keyed.setdefault(uf.find(node), []).append((node, ln, iv))
     parts = []
-    for nodes in groups.values():
+    for root, nodes in groups.items():
         per_line = {}
         for ln, iv in nodes:
             per_line.setdefault(ln.key, []).append(iv)
@@ -948,15 +1215,16 @@ def _collect(sense, uf, members, columns, phis, mult, top_key):
         vol = mult * _trapezoid(phis, inner) if len(phis) > 1 else 0.0
         zs = [v for _, iv in nodes for v in iv]
         rs = [ln.rho for ln, _ in nodes]
-        ln_big, iv_big = max(nodes, key=lambda t: t[1][1] - t[1][0])
         upper = any(ln.key == top_key[0] and abs(iv[1] - top_key[1]) < 1e-12
                     for ln, iv in nodes)
+        pose, why = _typical_pose(solver, sense, keyed[root])
+        if pose is None:
+            log.warning("%s part of volume %.4g: no verified typical pose (%s)", sense, vol,
+                        why)
         parts.append(Part(sense=sense, volume=float(vol), z_min=float(min(zs)),
                           z_max=float(max(zs)), rho_min=float(min(rs)), rho_max=float(max(rs)),
-                          upper=bool(upper),
-                          pose=(ln_big.phi, ln_big.rho, 0.5 * (iv_big[0] + iv_big[1])),
-                          n_lines=len(per_line),
-                          members=[(ln.key, iv) for ln, iv in nodes]))
+                          upper=bool(upper), pose=pose, n_lines=len(per_line),
+                          members=[(ln.key, iv) for ln, iv in nodes], pose_failure=why))
     parts.sort(key=lambda p: -p.volume)
     return parts
 
@@ -988,7 +1256,8 @@ def workspace(mech, options: WorkspaceOptions | None = None, *, domain=None,
         domain to compute on when the model declares no symmetry (or to
         override it).
     callback : callable, optional
-        ``callback(lines_done, lines_total_estimate)`` after each azimuth.
+        ``callback(lines_done, lines_total_estimate)`` after each azimuth (the estimate
+        from the azimuths planned so far; the phi bisection adds azimuths level by level).
 
     Returns
     -------
@@ -1017,25 +1286,59 @@ def workspace(mech, options: WorkspaceOptions | None = None, *, domain=None,
     rhos = np.linspace(0.0, rho_bound, opts.n_rho + 1)
     solver = _LineSolver(mech, opts, z_mirror, z_top, window)
     axis = solver.line(float(phis[0]), 0.0, keep_samples=True)
-    jobs = [(solver, float(phi), rhos, axis) for phi in phis]
     columns = []
-    if opts.workers > 1:
-        with ProcessPoolExecutor(max_workers=opts.workers) as ex:
-            for col in ex.map(_column, jobs):
-                columns.append(col)
-                if callback is not None:
-                    callback(sum(len(c) for c in columns), len(phis))
-    else:
-        for job in jobs:
-            columns.append(_column(job))
+    planned = [0]
+    ex = ProcessPoolExecutor(max_workers=opts.workers) if opts.workers > 1 else None
+
+    def run(new_phis, level):
+        jobs = [(solver, float(phi), rhos, axis) for phi in new_phis]
+        planned[0] += len(jobs)
+        cols = ex.map(_column, jobs) if ex is not None else map(_column, jobs)
+        for col in cols:
+            for ln in col:
+                ln.phi_depth = level
+            columns.append(col)
             if callback is not None:
-                callback(sum(len(c) for c in columns), len(phis))
+                done = sum(len(c) for c in columns)
+                callback(done, int(round(done * planned[0] / len(columns))))
+
+    try:
+        run(phis, 0)
+        # bisection in phi: a new azimuth between neighbours that differ in structure
+        for level in range(1, opts.phi_levels + 1):
+            columns.sort(key=lambda c: c[0].phi)
+            new = [0.5 * (ca[0].phi + cb[0].phi) for ca, cb in zip(columns[:-1], columns[1:])
+                   if _columns_differ(ca, cb)]
+            if not new:
+                break
+            run(new, level)
+        columns.sort(key=lambda c: c[0].phi)
+        jobs = [(solver, ca, cb) for ca, cb in zip(columns[:-1], columns[1:])]
+        cross = [x for lk in (ex.map(_cross_task, jobs) if ex is not None
+                              else map(_cross_task, jobs)) for x in lk]
+    finally:
+        if ex is not None:
+            ex.shutdown()
+    for col in columns:
+        for ln in col:
+            for c in ln.components:
+                if ln.depth > 0:
+                    c.samples = None
+    phis = np.array([c[0].phi for c in columns])
     lines = [ln for col in columns for ln in col]
     max_depth = max(ln.depth for ln in lines)
     inner = [_trapezoid_rho(col, max_depth) for col in columns]
     V = mult * _trapezoid(phis, inner)
-    inner_c = [_trapezoid_rho(col, max(max_depth - 1, 0)) for col in columns[::2]]
-    phis_c = phis[::2]
+    # the coarse level: every second uniform azimuth, the azimuths of the phi bisection
+    # but its last level, the rho nodes but the last bisection level
+    max_pd = max(c[0].phi_depth for c in columns)
+    uniform_index = {float(p): i for i, p in enumerate(np.linspace(phi_range[0], phi_range[1],
+                                                                   n_phi + 1))}
+    coarse = [c for c in columns
+              if (c[0].phi_depth == 0 and uniform_index[c[0].phi] % 2 == 0)
+              or 0 < c[0].phi_depth < max_pd]
+    inner_c = [_trapezoid_rho(col, max(max_depth - 1, 0)) for col in coarse]
+    phis_c = np.array([c[0].phi for c in coarse])
     Vc = mult * _trapezoid(phis_c, inner_c)
     nonempty = [ln for ln in lines if ln.intervals]
     empty = not nonempty
@@ -1051,7 +1354,7 @@ def workspace(mech, options: WorkspaceOptions | None = None, *, domain=None,
         col = next(c for c in columns if c[0].phi == far.phi)
         after = [ln.rho for ln in col if ln.rho > far.rho]
         rbr = (far.rho, min(after) if after else math.inf)
-    parts = [] if empty else _parts(solver, columns, phis, mult, (zat, zmax))
+    parts = [] if empty else _parts(solver, columns, phis, mult, (zat, zmax), cross)
     ws = Workspace(volume=V, volume_error=abs(V - Vc), volume_coarse=Vc, z_max=zmax,
                    z_max_at=zat, rho_max=rmax, rho_max_at=rat, rho_max_bracket=rbr,
                    lines=lines, phis=phis, parts=parts, multiplicity=mult,

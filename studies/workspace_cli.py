@@ -11,7 +11,13 @@ folds of each line's diagram, adaptive bisection in ``rho``) and writes
 * ``DIR/lines.csv`` -- one row per line and interval;
 * ``DIR/section.png`` -- the section ``(rho, z)`` at ``--section`` (G parts coloured);
 * ``DIR/top.png`` -- the top view (the height of reach of every line, all the
-  symmetric images drawn).
+  symmetric images drawn);
+* ``DIR/view3d.png`` -- the 3-D view (the intervals and their images in ``z >= 0``,
+  coloured by G part) with every part's typical pose marked and the upper part's
+  pose drawn as a mechanism.
+
+Every part in ``workspace.json`` has a ``pose``: a configuration inside it (joint
+state ``u``, ``G``, line and height) whose closed-loop residual is at most 1e-9.
 
 With ``--scan NAME=LO:HI:N`` (e.g. ``alpha=5deg:355deg:36``) it computes
 :func:`design.reachable_scan.scan_workspace` instead: the workspace at ``N``
@@ -49,10 +55,13 @@ __all__ = ["add_workspace_parser", "cmd_workspace", "cmd_scan"]
 WORKSPACE_EPILOG = """\
 grid: --grid is the azimuth step over the fundamental domain (3-US: 0 <= phi <= 60deg,
 z >= 0, times 12); in rho a uniform grid of --n-rho steps up to the model's radial reach,
-bisected down to --rho-tol where the number of z intervals changes between neighbours.
-The volume error estimate compares with the coarse level (every second azimuth, one
-bisection level fewer); --tol is the relative error asked for: the result says
-"converged": false when the estimate exceeds it.
+bisected down to --rho-tol where the number of z intervals changes between neighbours;
+--phi-levels N bisects in phi N times between azimuths whose lines at a common radius
+differ in structure. The volume error estimate compares with the coarse level (every
+second uniform azimuth, one bisection level fewer in rho and in phi); --tol is the
+relative error asked for: the result says "converged": false when the estimate exceeds it.
+Every part has a typical pose (joint state and G, closed-loop residual <= 1e-9), marked
+in DIR/view3d.png.
 
 examples:
   flexkin workspace three-us --param R=10 --param alpha=90deg --grid 10deg --out out/ws
@@ -77,7 +86,7 @@ def add_workspace_parser(sub) -> argparse.ArgumentParser:
         "workspace", help="reachable workspace of the output point: volume, parts, figures",
         description="Compute the reachable workspace of MODEL's output point on a grid of\n"
                     "vertical lines and write DIR/workspace.json, DIR/lines.csv,\n"
-                    "DIR/section.png and DIR/top.png.",
+                    "DIR/section.png, DIR/top.png and DIR/view3d.png.",
         epilog=WORKSPACE_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     w.add_argument("model", metavar="MODEL", nargs="?", default="three-us",
                    help=f"model name (default: %(default)s; {models_help})")
@@ -88,6 +97,9 @@ def add_workspace_parser(sub) -> argparse.ArgumentParser:
                    help="initial uniform steps in rho (default: %(default)s)")
     w.add_argument("--rho-tol", default="0.02",
                    help="smallest rho cell of the bisection (default: %(default)s)")
+    w.add_argument("--phi-levels", type=int, default=0,
+                   help="bisection levels in phi where neighbouring azimuths differ in "
+                        "structure (default: %(default)s)")
     w.add_argument("--tol", default="0.005",
                    help="relative volume error asked for (default: %(default)s)")
     w.add_argument("--workers", type=int, default=1,
@@ -145,7 +157,8 @@ def _options(args):
         raise _cli.UsageError(f"--tol must be > 0, got {args.tol!r}")
     try:
         opts = WorkspaceOptions(dphi=dphi, n_rho=args.n_rho, rho_tol=rho_tol,
-                                workers=args.workers, seed=args.seed)
+                                workers=args.workers, seed=args.seed,
+                                phi_levels=args.phi_levels)
     except InputError as e:
         raise _cli.UsageError(str(e)) from None
     return opts, tol
@@ -225,7 +238,56 @@ def _figures(ws, mech, section_phi, out):
     fig.savefig(f2, dpi=120, bbox_inches="tight")
     plt.close(fig)
     files.append(f2)
+    files.append(_view3d(ws, mech, g_parts, colour, mats, out))
     return files
+
+
+def _view3d(ws, mech, g_parts, colour, mats, out):
+    """3-D view: every interval of every line, with its images in z >= 0 under the
+    model's symmetries, coloured by G part; the typical pose of every part marked
+    (G part: star, assembly part: cross), the upper G part's pose drawn as a mechanism."""
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(8, 7))
+    ax = fig.add_subplot(projection="3d")
+    cmap = plt.get_cmap("tab10")
+    up = [M for M in mats if M[2, 2] > 0]
+    for ln in ws.lines:
+        for iv in ln.intervals:
+            k = colour.get((ln.key, iv), 9)
+            P = np.array([[ln.rho * math.cos(ln.phi), ln.rho * math.sin(ln.phi), z]
+                          for z in iv])
+            for M in up:
+                Q = P @ M.T
+                ax.plot(Q[:, 0], Q[:, 1], Q[:, 2], color=cmap(k % 10), lw=0.6, alpha=0.5)
+    for k, p in enumerate(g_parts):
+        if p.pose is not None:
+            ax.scatter(*p.pose.G, marker="*", s=120, color=cmap(k % 10), edgecolor="k",
+                       depthshade=False, label=f"G part {k} pose (V = {p.volume:.4g})"
+                       if k < 6 else None)
+    for p in ws.parts:
+        if p.sense == "assembly" and p.pose is not None:
+            ax.scatter(*p.pose.G, marker="x", s=30, color="k", depthshade=False)
+    upper = next((p for p in g_parts if p.upper and p.pose is not None), None)
+    if upper is not None and hasattr(mech, "pose"):
+        dr = mech.pose(upper.pose.state)
+        for leg in dr.legs:
+            ax.plot(leg[:, 0], leg[:, 1], leg[:, 2], color="k", lw=1.5)
+        tri = np.vstack([dr.B, dr.B[:1]])
+        ax.plot(tri[:, 0], tri[:, 1], tri[:, 2], color="k", lw=1.0)
+        base = np.vstack([dr.A, dr.A[:1]])
+        ax.plot(base[:, 0], base[:, 1], base[:, 2], color="0.4", lw=1.0)
+    ax.scatter([], [], [], marker="x", color="k", label="assembly part poses")
+    ax.legend(loc="upper left", fontsize=7)
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.set_zlabel("z")
+    ax.set_title(f"{mech.label()}: reachable lines (z >= 0, colour: G part) and the "
+                 "typical poses;\nthe upper G part's pose drawn", fontsize=9)
+    f = out / "view3d.png"
+    fig.savefig(f, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return f
 
 
 def cmd_workspace(args, argv) -> int:
@@ -273,6 +335,7 @@ def cmd_workspace(args, argv) -> int:
     d["params"] = mech.params
     d["seconds"] = time.perf_counter() - t0
     d["grid"] = {"dphi": opts.dphi, "n_rho": opts.n_rho, "rho_tol": opts.rho_tol,
+                 "phi_levels": opts.phi_levels, "n_azimuths": len(ws.phis),
                  "workers": opts.workers, "seed": opts.seed}
     files = [out / "workspace.json", out / "lines.csv"]
     with open(files[0], "w") as f:

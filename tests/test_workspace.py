@@ -104,12 +104,17 @@ def test_lines_match_bruteforce_grid(alpha):
     _compare_with_bruteforce(m, lines, 30, 200, 0.02)
 
 
-def test_small_workspace_invariants():
-    # a thin sector on a coarse grid: the G parts partition the volume, the upper
-    # part holds the axis fold z = L, the empty far lines are really empty
+@pytest.fixture(scope="module")
+def small_workspace():
     m = ThreeUS(10.0, math.pi / 2)
     dom = {"phi_range": (0.0, 0.05), "z_mirror": True, "multiplicity": 1}
-    ws = workspace(m, WorkspaceOptions(dphi=0.05, n_rho=3, rho_tol=4.0), domain=dom)
+    return m, workspace(m, WorkspaceOptions(dphi=0.05, n_rho=3, rho_tol=4.0), domain=dom)
+
+
+def test_small_workspace_invariants(small_workspace):
+    # a thin sector on a coarse grid: the G parts partition the volume, the upper
+    # part holds the axis fold z = L, the empty far lines are really empty
+    m, ws = small_workspace
     assert not ws.empty and ws.n_lines >= 8
     assert abs(ws.z_max - m.L) < 1e-8 and ws.z_max_at[1] == 0.0
     g = [p for p in ws.parts if p.sense == "G"]
@@ -128,6 +133,36 @@ def test_small_workspace_invariants():
     for key in ("volume", "volume_error", "z_max", "rho_max", "rho_max_at", "n_lines",
                 "seconds", "parts"):
         assert key in d
+
+
+def test_every_part_has_a_verified_typical_pose(small_workspace):
+    # each part, in both senses, carries a configuration inside it: checked here from the
+    # leg-tip geometry (not the closed-loop residual code): the three platform sides are
+    # sqrt(3) R and the tips' centroid is the pose's G, on one of the part's lines with z
+    # inside the part's interval there
+    m, ws = small_workspace
+    assert {p.sense for p in ws.parts} == {"G", "assembly"}
+    for p in ws.parts:
+        q = p.pose
+        assert q is not None, p.pose_failure
+        B = m.leg_tips(q.state)
+        sides = [np.linalg.norm(B[i] - B[j]) for i, j in ((0, 1), (1, 2), (0, 2))]
+        assert np.allclose(sides, math.sqrt(3.0) * m.R, atol=1e-9)
+        assert np.allclose(B.mean(axis=0), q.G, atol=1e-9)
+        assert np.allclose(q.G, [q.rho * math.cos(q.phi), q.rho * math.sin(q.phi), q.z],
+                           atol=1e-12)
+        assert any(key == (q.phi, q.rho) and iv[0] - 1e-12 <= q.z <= iv[1] + 1e-12
+                   for key, iv in p.members)
+        assert q.residual <= 1e-9 and np.all(np.abs(q.state) <= math.pi)
+        d = p.to_dict()["pose"]
+        assert set(d) >= {"phi", "rho", "z", "G", "u", "residual"} and len(d["u"]) == 6
+    # the upper part's pose is a configuration of the upper part, not of a lower one
+    g = [p for p in ws.parts if p.sense == "G"]
+    for p in g:
+        others = [o for o in g if o is not p]
+        key = (p.pose.phi, p.pose.rho)
+        assert not any(k == key and iv[0] <= p.pose.z <= iv[1]
+                       for o in others for k, iv in o.members)
 
 
 @pytest.mark.slow
@@ -212,3 +247,86 @@ def test_twins_skip_copies_not_intervals():
     assert len(a.intervals) == len(b.intervals) == 2
     for (a0, a1), (b0, b1) in zip(a.intervals, b.intervals):
         assert a0 == pytest.approx(b0, abs=1e-9) and a1 == pytest.approx(b1, abs=1e-9)
+
+
+def _synthetic_line(phi0):
+    """A stand-in for the line solver with a known reachable set: z in [0, 1] for
+    rho <= 6 at every azimuth, and an island z in [2, 3] for 7.5 <= rho <= 10.5 at phi < phi0 (around the
+    uniform rho node 9.05 of the 3-US's grid below)
+    (the inner integral jumps at phi0)."""
+    from flexkin.design.reachable import Component, Line
+
+    def line(self, phi, rho, neighbour_probes=(), depth=0, keep_samples=False, seeds=None):
+        iv = []
+        if rho <= 6.0:
+            iv.append((0.0, 1.0))
+        if 7.5 <= rho <= 10.5 and phi < phi0:
+            iv.append((2.0, 3.0))
+        return Line(phi=float(phi), rho=float(rho), intervals=list(iv),
+                    components=[Component(z_lo=lo, z_hi=hi) for lo, hi in iv], depth=depth)
+
+    return line
+
+
+def test_phi_bisection_resolves_a_jump_of_the_inner_integral(monkeypatch):
+    # a synthetic reachable set whose volume is known in closed form: the uniform
+    # trapezoid in phi is first order at the jump, the phi bisection puts azimuths
+    # only in the cell holding it and cuts the error by 2 per level
+    from flexkin.design import reachable
+
+    phi0 = 0.3
+    monkeypatch.setattr(reachable._LineSolver, "line", _synthetic_line(phi0))
+    monkeypatch.setattr(reachable._LineSolver, "seeds_many", lambda self, specs: [[]] * len(specs))
+    exact = 36.0 / 2 + phi0 * (10.5 ** 2 - 7.5 ** 2) / 2
+    dom = {"phi_range": (0.0, 1.0), "z_mirror": True, "multiplicity": 1}
+    m = ThreeUS(10.0, math.pi / 2)
+    kw = dict(dphi=0.25, n_rho=8, rho_tol=1e-4)
+    uni = workspace(m, WorkspaceOptions(**kw), domain=dom)
+    ada = workspace(m, WorkspaceOptions(phi_levels=4, **kw), domain=dom)
+    e_uni, e_ada = abs(uni.volume - exact), abs(ada.volume - exact)
+    # the jump 27 at 0.075 from the cell's middle: the uniform error is 27 * 0.075
+    assert e_uni == pytest.approx(27 * 0.075, abs=0.02)
+    assert e_ada <= 27 * 0.25 / 2 ** 4 / 2 + 0.02 and e_ada < e_uni / 5
+    new = sorted({ln.phi for ln in ada.lines if ln.phi_depth > 0})
+    assert len(new) == 4 and all(0.25 < p < 0.5 for p in new)
+    assert ada.volume_error >= e_ada
+    # the island is a separate G part, of its own volume
+    g = sorted((p for p in ada.parts if p.sense == "G"), key=lambda p: p.volume)
+    assert len(g) == 2 and g[0].z_min == 2.0
+    assert g[0].volume == pytest.approx(phi0 * 27, abs=0.3)
+
+
+def test_azimuth_neighbours_by_overlapping_rho_cells():
+    # a line of a finer rho bisection is the neighbour of the coarse lines beside it;
+    # on equal grids only lines of equal radius are neighbours
+    from flexkin.design.reachable import Line, _azimuth_pairs
+
+    def col(phi, rhos):
+        return [Line(phi=phi, rho=r, intervals=[], components=[]) for r in rhos]
+
+    a, b = col(0.0, [0.0, 1.0, 2.0]), col(0.1, [0.0, 1.0, 2.0])
+    assert [(x.rho, y.rho) for x, y in _azimuth_pairs(a, b)] == [(0, 0), (1, 1), (2, 2)]
+    c = col(0.1, [0.0, 0.5, 1.0, 2.0])
+    got = {(x.rho, y.rho) for x, y in _azimuth_pairs(a, c)}
+    assert got == {(0, 0), (0, 0.5), (1, 0.5), (1, 1), (2, 2)}
+
+
+def test_batched_seeds_are_the_seeds_of_each_line():
+    # the multi-start of many lines in one vectorised call gives each line the seeds of
+    # its own call (each guess is driven independently, from the line's own stream)
+    from flexkin.design.reachable import _LineSolver
+
+    m = ThreeUS(10.0, math.pi / 2)
+    opts = WorkspaceOptions(n_free=6, n_heights=4, n_free_continued=3, n_heights_continued=2)
+    solver = _LineSolver(m, opts, True, m.L, (-1.1 * m.L, 1.1 * m.L))
+    specs = [(0.3, 4.0, False), (0.3, 4.0, True), (0.7, 9.5, True), (0.1, 30.0, False)]
+    batch = solver.seeds_many(specs)
+    assert any(batch) and batch[3] == []  # rho = 30 is out of reach
+    for spec, got in zip(specs, batch):
+        one = solver.seeds_many([spec])[0]
+        assert len(one) == len(got)
+        for (z1, u1), (z2, u2) in zip(one, got):
+            assert z1 == pytest.approx(z2, abs=1e-12) and np.allclose(u1, u2, atol=1e-10)
+        for z, u in got:  # and they are solutions
+            X = [spec[1] * math.cos(spec[0]), spec[1] * math.sin(spec[0]), z]
+            assert np.linalg.norm(m.constraints(list(u), X)) <= 1e-8
