@@ -77,8 +77,12 @@ def sampled_residual(ws, seg: Segment, fractions=PIECE_SAMPLES) -> float:
 
 def _branch_tangent(problem, U, along):
     """Unit null vector of ``J(U)`` oriented along ``along``."""
-    _, J = problem.jacobian_U(U)
-    t = np.linalg.svd(J)[2][-1]
+    if problem.sparse:  # (no dense SVD on the sparse engine: the bordered sparse LU)
+        from .anm import initial_tangent
+        t = initial_tangent(problem, U, 1)
+    else:
+        _, J = problem.jacobian_U(U)
+        t = np.linalg.svd(J)[2][-1]
     if float(t @ along) < 0.0:
         t = -t
     return t / np.linalg.norm(t)
@@ -190,10 +194,15 @@ def bounded_end_pieces(cont, coeffs, b: float, s0: float, U, t):
         return whole, 0.0
     probe = cont._probe
     cc = np.ascontiguousarray(coeffs, dtype=float)
-    a, ok, evals, short, _ = K.residual_bounded_step(
-        probe.T, *probe.args, probe.out, cc, float(b), RESIDUAL_SAMPLES, float(rtol),
-        float(opts.min_step), float(opts.order + 1), RESIDUAL_CUT_MIN, RESIDUAL_CUT_MAX, RESIDUAL_SAFETY,
-        STEP_CUT, np.empty(cc.shape[1]), probe.r)
+    if probe.sparse:  # (the sparse workspace's port of the same compiled check)
+        a, ok, evals, short, _ = probe.residual_bounded_step(
+            cc, float(b), RESIDUAL_SAMPLES, float(rtol), float(opts.min_step),
+            float(opts.order + 1), RESIDUAL_CUT_MIN, RESIDUAL_CUT_MAX, RESIDUAL_SAFETY, STEP_CUT)
+    else:
+        a, ok, evals, short, _ = K.residual_bounded_step(
+            probe.T, *probe.args, probe.out, cc, float(b), RESIDUAL_SAMPLES, float(rtol),
+            float(opts.min_step), float(opts.order + 1), RESIDUAL_CUT_MIN, RESIDUAL_CUT_MAX,
+            RESIDUAL_SAFETY, STEP_CUT, np.empty(cc.shape[1]), probe.r)
     cont.counters.residual_evaluations += evals
     if ok and short == 0:
         return whole, 0.0

@@ -12,7 +12,7 @@ import numpy as np
 from ._pieces import bounded_hermite
 from ._workspace import _Workspace
 from .anm import START_TOL, ANMContinuer, ANMOptions, initial_tangent
-from .bifurcation import analyze_point, bifurcation_tangents, start_on_ray
+from .bifurcation import analyze_point, bifurcation_tangents, jacobian_scale, start_on_ray
 from .branch import Branch, Termination
 from .diagram import Diagram
 from .errors import ConvergenceError, SingularJacobianError
@@ -182,8 +182,7 @@ def explore(problem: Problem, u0, lam0, *, lam_range=None, box=None, max_branche
         "lam_period": period if period > 0 else None, "lam_reference": ref})
     start = dg.add_point("start", reduce_lam(U0, ref, period, point_tol))
     ws = _Workspace(problem, opts.order)
-    _, J0 = problem.jacobian_U(U0)
-    scale = float(np.linalg.norm(J0, 2))
+    scale = jacobian_scale(problem, U0)  # (||J||_2; no dense matrix on the sparse engine)
     an0 = analyze_point(problem, U0, scale=scale)
     if an0.kernel_dim >= 2:  # the start is a bifurcation point: leave it along its rays
         dirs = bifurcation_tangents(problem, an0, seed=seed)

@@ -42,7 +42,7 @@ from dataclasses import replace
 import numpy as np
 
 from .anm import ANMOptions
-from .bifurcation import analyze_point, bifurcation_tangents
+from .bifurcation import SPARSE_ANALYSIS_MIN_N, analyze_point, bifurcation_tangents
 from .branch import Branch, Counters, Segment, Termination
 from .diagram import Diagram
 from .errors import ConvergenceError, SingularJacobianError
@@ -86,7 +86,10 @@ MARGIN_FRACTION = 1e-3
 
 def is_singular_start(problem: Problem, U, rtol: float = 1e-8) -> bool:
     """Whether ``U`` looks like a point of a curve of singular points:
-    ``[R_u R_lam]`` rank-deficient with a small residual."""
+    ``[R_u R_lam]`` rank-deficient with a small residual. On a large sparse problem
+    the rank comes from the sparse point analysis (no dense SVD)."""
+    if getattr(problem, "sparse", False) and problem.n >= SPARSE_ANALYSIS_MIN_N:
+        return analyze_point(problem, U, rtol=rtol).rank < problem.n
     ka = kernel_analysis(problem, U, rtol=rtol)
     return ka.rank < problem.n
 
