@@ -300,7 +300,13 @@ def step_length(coeffs, eps: float) -> float:
     u1 = math.sqrt(float(np.dot(coeffs[1], coeffs[1])))
 
     def est(k):
-        uk = math.sqrt(float(np.dot(coeffs[k], coeffs[k])))
+        c = coeffs[k]
+        d = float(np.dot(c, c)) if float(np.max(np.abs(c))) < 1e150 else math.inf
+        if d == math.inf:  # (huge coefficients: the norm without overflowing its square)
+            m = float(np.max(np.abs(c)))
+            uk = m * math.sqrt(float(np.dot(c / m, c / m))) if math.isfinite(m) else math.inf
+        else:
+            uk = math.sqrt(d)
         return (eps * u1 / uk) ** (1.0 / (k - 1)) if uk > 0 else math.inf
 
     a = est(K_)
