@@ -223,3 +223,18 @@ def test_models_are_frozen_and_sizes_normalised():
     with pytest.raises(AttributeError):
         b.n = 8
     assert Bratu2D(3).n == 9 and Bratu2D(3).grid()[0].shape == (9,)
+
+
+def test_the_readme_example_at_n_1000():
+    """The README's large-problem example, as written there: the sparse engine is chosen by
+    "auto", and the fold equals the model's independent extended-system solve."""
+    from flexkin.continuation import continue_branch
+    model = Bratu1D(1000)
+    p = model.problem()
+    assert p.sparse
+    b = continue_branch(p, np.zeros(1000), 0.0, lam_range=(0.0, 4.0), max_steps=60)
+    (fold,) = b.folds
+    lam_x = model.extended_fold()[1]
+    assert abs(fold.lam - lam_x) <= 1e-9 * lam_x
+    h = 1.0 / 1001
+    assert 0.0 < 3.513830719125161 - fold.lam < 2.0 * h * h  # below the continuum, O(h^2)

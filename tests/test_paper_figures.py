@@ -4,6 +4,7 @@ import json
 
 import pytest
 
+from flexkin.continuation.exploration_singular import CROSSING
 from flexkin.studies.paper_figures import main
 
 
@@ -18,5 +19,6 @@ def test_regenerates_both_figures(tmp_path):
     kinds = [p["kind"] for p in v["points"]]
     assert kinds.count("multiple bifurcation") == 2 and kinds.count("fold") == 16
     c = json.loads((tmp_path / "circle" / "diagram.json").read_text())
-    assert sum(p["kind"] == "simple bifurcation" for p in c["points"]) == 24
+    # the 24 crossings of the 8 singular loops (classified by computation, issue 6)
+    assert sum(p["kind"] == CROSSING for p in c["points"]) == 24
     assert all(b["kind"] == "singular" for b in c["branches"])
