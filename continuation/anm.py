@@ -37,7 +37,7 @@ from .detectors import (Detection, Detector, DipDetector, SeriesDetector,  # noq
                         SINGULAR_END_DROP, SignChangeDetector, StepContext, default_detectors)
 from .errors import ConvergenceError, SingularJacobianError, TaylorDomainError
 from .problem import Problem, solve
-from ..errors import InputError, InputTypeError
+from ..errors import FlexkinError, InputError, InputTypeError
 
 log = logging.getLogger("flexkin.continuation")
 
@@ -58,6 +58,9 @@ ORDER_MAX = 40
 #: first estimate of each step, which the bound then shortens; measured robust on
 #: the 3-US vertical diagram from 1e-12 to 10).
 EPS_MAX = 1.0
+#: A failed correction whose residual is within this factor of the rounding level of the
+#: residual (``eps_mach * max_i sum_j |J_ij| |U_j|``) says so in its message.
+ROUNDING_HINT_FACTOR = 100.0
 #: Largest ``eps`` accepted with ``residual_tol=None``.
 EPS_MAX_UNBOUNDED = 1e-4
 
@@ -768,7 +771,8 @@ class ANMContinuer:
                     why = (f"the corrected point moved {corr:.3e} from the series, beyond "
                            f"{CORRECTION_MAX_MOVE * a + CORRECTION_MOVE_TOL * opts.tol:.3e}"
                            if status == STATUS_OK else
-                           f"Newton did not converge: residual {res:.3e}")
+                           f"Newton did not converge: residual {res:.3e}"
+                           f"{self._rounding_hint(Ue, res, trigger)}")
                     self._stop(Termination.CORRECTION_FAILED,
                                f"{Termination.CORRECTION_FAILED.value} at {self.problem.lam_name} "
                                f"= {st.U[-1]:.10g}: {why}")
@@ -781,6 +785,35 @@ class ANMContinuer:
             return None
         seg = Segment(coeffs, a, st.s, ws.rcond, res0, corr, Ue.copy())
         return seg, Ue, te, final
+
+    def _rounding_hint(self, U, res, target) -> str:
+        """A note for a failed correction whose residual is at the rounding level of the
+        residual itself (empty otherwise).
+
+        Evaluating ``R`` in floating point at ``U`` is exact only to about
+        ``eps_mach * max_i sum_j |dR_i/dU_j| |U_j|``; when the correction stalls within
+        :data:`ROUNDING_HINT_FACTOR` of that level, no step can reach the absolute
+        tolerance, and the cure is to scale the residual (or loosen the tolerance), not a
+        shorter step. Computed only after a failure (one Jacobian).
+        """
+        try:
+            if not (math.isfinite(res) and np.all(np.isfinite(U))):
+                return ""
+            if getattr(self.problem, "sparse", False):
+                J = abs(self.problem.jacobian_sparse(U[:-1], U[-1]))
+                rows = np.asarray(J @ np.abs(U)).ravel()
+            else:
+                _, J = self.problem.jacobian_U(U)
+                rows = np.abs(J) @ np.abs(U)
+        except (FlexkinError, ValueError, ArithmeticError):
+            return ""
+        floor = float(np.finfo(float).eps * np.max(rows)) if rows.size else 0.0
+        if not (floor > 0.0 and res <= ROUNDING_HINT_FACTOR * floor):
+            return ""
+        return (f" (the residual cannot be evaluated much more accurately than about "
+                f"{floor:.1e} here: its Jacobian times |U| reaches {np.max(rows):.1e}, so the "
+                f"correction's tolerance {target:.1e} is at or below the rounding level; scale the "
+                f"residual to entries of order one, or raise `tol` and `residual_tol`)")
 
     def _advance(self, seg: Segment, Ue, te):
         """Take the step: store the segment and move the state to its end."""
