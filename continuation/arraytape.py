@@ -70,7 +70,7 @@ from . import _kernels as K
 from ._seriesops import (_BRANCHING, _HINTS, SeriesOps, UnsupportedFunctionError, _issparse,
                          _np_name, _ufunc_hint, _ufunc_name)
 from .errors import TaylorDomainError
-from .tape import Tape
+from .tape import Tape, checked_coeffs
 from ..errors import FlexkinError, InputError, InputTypeError
 
 __all__ = ["ArrayTape", "ArraySweep", "ArrayTracer", "trace_array", "ARRAY_FUNCTIONS"]
@@ -1106,11 +1106,7 @@ class ArrayTape:
         Raises :class:`TaylorDomainError` where an operation is not analytic or
         a coefficient overflows (no NaN or infinity is returned).
         """
-        coeffs = np.asarray(coeffs, dtype=float)
-        if coeffs.ndim != 2 or coeffs.shape[1] != self.n_in or coeffs.shape[0] < 1:
-            raise InputError(f"`coeffs` must have shape (K+1, {self.n_in}), got {coeffs.shape}")
-        if not np.all(np.isfinite(coeffs)):
-            raise InputError("`coeffs` must be finite")
+        coeffs = checked_coeffs(coeffs, self.n_in)
         order = coeffs.shape[0] - 1
         T = np.zeros((self.n_rows, order + 1))
         T[: self.n_in] = coeffs.T

@@ -309,11 +309,7 @@ class Tape:
         Raises :class:`TaylorDomainError` where an operation is not analytic or
         a coefficient overflows (no NaN or infinity is returned).
         """
-        coeffs = np.asarray(coeffs, dtype=float)
-        if coeffs.ndim != 2 or coeffs.shape[1] != self.n_in or coeffs.shape[0] < 1:
-            raise InputError(f"`coeffs` must have shape (K+1, {self.n_in}), got {coeffs.shape}")
-        if not np.all(np.isfinite(coeffs)):
-            raise InputError("`coeffs` must be finite")
+        coeffs = checked_coeffs(coeffs, self.n_in)
         order = coeffs.shape[0] - 1
         T = np.zeros((self.n_nodes, order + 1))
         T[: self.n_in] = coeffs.T
@@ -393,6 +389,17 @@ class TapeSweep:
         K.sweep_set_input(self.T, self.ptr, self.col, self.val, np.int64(self.tape.n_in),
                           np.int64(k), np.ascontiguousarray(Uk, dtype=float))
         self._rhs_done = 0
+
+
+def checked_coeffs(coeffs, n_in: int) -> np.ndarray:
+    """``coeffs`` as a float array of shape ``(K+1, n_in)`` of finite input Taylor
+    coefficients (``InputError`` otherwise): the check of every tape's ``series``."""
+    coeffs = np.asarray(coeffs, dtype=float)
+    if coeffs.ndim != 2 or coeffs.shape[1] != n_in or coeffs.shape[0] < 1:
+        raise InputError(f"`coeffs` must have shape (K+1, {n_in}), got {coeffs.shape}")
+    if not np.all(np.isfinite(coeffs)):
+        raise InputError("`coeffs` must be finite")
+    return coeffs
 
 
 def trace(func, n_in: int, *, call=None) -> Tape:
