@@ -546,7 +546,14 @@ def equilibrated_rcond(problem, U, t, sweeps: int):
     if not np.all(np.isfinite(B.data)):
         return math.nan, np.zeros(1)
     cols = np.sqrt(np.asarray(B.multiply(B).sum(axis=0)).ravel())
-    S = B.tocsr()
+    return scaled_rcond(B, sweeps), cols
+
+
+def scaled_rcond(B, sweeps: int) -> float:
+    """Reciprocal condition estimate ``1 / (||S||_1 ||S^-1||_1)`` of the square sparse
+    matrix ``B`` after ``sweeps`` Ruiz equilibrations (``S``); 0 if ``S`` is singular, NaN
+    where the estimate fails."""
+    S = sp.csr_matrix(B)
     for _ in range(sweeps):
         A = abs(S)
         r = np.sqrt(np.asarray(A.max(axis=1).todense()).ravel())
@@ -557,19 +564,19 @@ def equilibrated_rcond(problem, U, t, sweeps: int):
     S = sp.csc_matrix(S)
     lu, _ = factorize(S)
     if lu is None:
-        return 0.0, cols
+        return 0.0
     m = S.shape[0]
     inv = spla.LinearOperator((m, m), matvec=lu.solve, rmatvec=lambda y: lu.solve(y, trans="T"),
                               dtype=float)
     try:
         est = float(spla.onenormest(inv))
     except (ValueError, RuntimeError):
-        return math.nan, cols
+        return math.nan
     norm1 = float(abs(S).sum(axis=0).max())
     if not (est > 0 and norm1 > 0 and math.isfinite(est)):
-        return 0.0, cols
-    return 1.0 / (norm1 * est), cols
+        return 0.0
+    return 1.0 / (norm1 * est)
 
 
 __all__ = ["DIAG_PIVOT_THRESH", "PERMC_SPEC", "equilibrated_rcond", "factorize", "lu_sign_logdet",
-           "null_vector"]
+           "null_vector", "scaled_rcond"]

@@ -841,9 +841,16 @@ class ANMContinuer:
                 scaled_rcond, cols = math.nan, np.zeros(1)
         else:
             scaled_rcond, cols = self._dense_scaled_rcond()
+        regular_u = ""
         if not scaled_rcond > SCALED_RCOND_MIN:
-            self._stop(Termination.SINGULAR, f"{Termination.SINGULAR.value} at {lam} (rcond {rcond:.2e})")
-            return
+            ru = self._ru_scaled_rcond()
+            if not ru > SCALED_RCOND_MIN:
+                self._stop(Termination.SINGULAR, f"{Termination.SINGULAR.value} at {lam} (rcond {rcond:.2e})")
+                return
+            # R_u regular: [R_u R_lam] has full rank, so this is neither a fold nor a
+            # bifurcation point; the bordering (lam scaled far from u) is what fails
+            regular_u = (f"; R_u is regular ({ru:.2e} after equilibration), so no singular "
+                         f"point of the branch is here")
         size = self._sizes
         k = min(len(size) - 1, GROWTH_STEPS)
         grown = (f", max |U| = {size[-1]:.4g}, {size[-1] / size[-1 - k]:.3g} times its value "
@@ -852,8 +859,32 @@ class ANMContinuer:
         self._stop(Termination.BADLY_SCALED,
                    f"{Termination.BADLY_SCALED.value} at {lam}: rcond {rcond:.2e}, but "
                    f"{scaled_rcond:.2e} after equilibration by rows and columns (column norms "
-                   f"from {float(np.min(cols)):.3g} to {float(np.max(cols)):.3g}){grown}"
+                   f"from {float(np.min(cols)):.3g} to {float(np.max(cols)):.3g}){regular_u}{grown}"
                    + ("; the branch runs off towards infinity" if runs_off else ""))
+
+    def _ru_scaled_rcond(self) -> float:
+        """Reciprocal condition of ``R_u`` at the current point after Ruiz equilibration
+        (NaN where it cannot be evaluated): a regular ``R_u`` rules out a fold and a
+        bifurcation point whatever the bordered matrix says."""
+        st = self.state
+        n = self.problem.n
+        try:
+            if self.problem.sparse:
+                from ._sparse import scaled_rcond
+                A = self.problem.jacobian_sparse(st.U[:n], st.U[-1])[:, :n]
+                return scaled_rcond(A, RUIZ_SWEEPS)
+            _, J = self.problem.jacobian_U(st.U)
+            S = J[:, :n].copy()
+            if not np.all(np.isfinite(S)):
+                return math.nan
+            for _ in range(RUIZ_SWEEPS):
+                r = np.sqrt(np.max(np.abs(S), axis=1))
+                c = np.sqrt(np.max(np.abs(S), axis=0))
+                S /= np.where(r > 0, r, 1.0)[:, None] * np.where(c > 0, c, 1.0)[None, :]
+            sv = np.linalg.svd(S, compute_uv=False)
+            return float(sv[-1] / sv[0]) if sv[0] > 0 else 0.0
+        except (TaylorDomainError, np.linalg.LinAlgError, ValueError):
+            return math.nan
 
     def _dense_scaled_rcond(self):
         """``(rcond, column norms)`` of the bordered matrix at the current point after
