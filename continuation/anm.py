@@ -320,6 +320,19 @@ def step_length(coeffs, eps: float) -> float:
     return a
 
 
+def _ruiz_rcond(A) -> float:
+    """``sv_min / sv_max`` of the finite dense matrix ``A`` after :data:`RUIZ_SWEEPS`
+    Ruiz equilibrations by row and column max-norms (the dense counterpart of
+    :func:`continuation._sparse.scaled_rcond`)."""
+    S = np.array(A, dtype=float)
+    for _ in range(RUIZ_SWEEPS):
+        r = np.sqrt(np.max(np.abs(S), axis=1))
+        c = np.sqrt(np.max(np.abs(S), axis=0))
+        S /= np.where(r > 0, r, 1.0)[:, None] * np.where(c > 0, c, 1.0)[None, :]
+    sv = np.linalg.svd(S, compute_uv=False)
+    return float(sv[-1] / sv[0]) if sv[0] > 0 else 0.0
+
+
 def initial_tangent(problem: Problem, U, direction: int = 1) -> np.ndarray:
     """Unit null vector of ``dR/dU`` at ``U``, oriented so that ``sign(dlam) = direction``.
 
@@ -874,15 +887,7 @@ class ANMContinuer:
                 A = self.problem.jacobian_sparse(st.U[:n], st.U[-1])[:, :n]
                 return scaled_rcond(A, RUIZ_SWEEPS)
             _, J = self.problem.jacobian_U(st.U)
-            S = J[:, :n].copy()
-            if not np.all(np.isfinite(S)):
-                return math.nan
-            for _ in range(RUIZ_SWEEPS):
-                r = np.sqrt(np.max(np.abs(S), axis=1))
-                c = np.sqrt(np.max(np.abs(S), axis=0))
-                S /= np.where(r > 0, r, 1.0)[:, None] * np.where(c > 0, c, 1.0)[None, :]
-            sv = np.linalg.svd(S, compute_uv=False)
-            return float(sv[-1] / sv[0]) if sv[0] > 0 else 0.0
+            return _ruiz_rcond(J[:, :n]) if np.all(np.isfinite(J)) else math.nan
         except (TaylorDomainError, np.linalg.LinAlgError, ValueError):
             return math.nan
 
@@ -897,13 +902,7 @@ class ANMContinuer:
             B = np.vstack([J, st.tangent])
             if np.all(np.isfinite(B)):
                 cols = np.linalg.norm(B, axis=0)
-                S = B.copy()
-                for _ in range(RUIZ_SWEEPS):  # Ruiz equilibration by row and column max-norms
-                    r = np.sqrt(np.max(np.abs(S), axis=1))
-                    c = np.sqrt(np.max(np.abs(S), axis=0))
-                    S /= np.where(r > 0, r, 1.0)[:, None] * np.where(c > 0, c, 1.0)[None, :]
-                sv = np.linalg.svd(S, compute_uv=False)
-                scaled_rcond = float(sv[-1] / sv[0]) if sv[0] > 0 else 0.0
+                scaled_rcond = _ruiz_rcond(B)
         except (TaylorDomainError, np.linalg.LinAlgError):
             pass
         return scaled_rcond, cols
