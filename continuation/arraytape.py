@@ -7,9 +7,11 @@ that stands for a whole array of traced values (shape ``(m,)``, ``()`` or a
 
 * an elementwise operation (``u * v``, ``lam * np.exp(u)``, ``np.sin(u)``,
   with numpy broadcasting of scalars such as ``lam`` and of constant arrays)
-  is one node of ``size`` rows, evaluated at every Taylor order by the
-  compiled scalar recurrences of :mod:`continuation._kernels` over its rows:
-  O(size * k) per order, with the scalar tape's formulas and domain checks;
+  is one node of ``size`` rows, evaluated at every Taylor order by one
+  compiled loop over its elements (:func:`continuation._array_kernels.node_block`,
+  the opcode dispatched once per node, the coefficients of an order contiguous
+  over the elements): O(size * k) per order, with the scalar tape's formulas
+  (bit-identical values) and domain checks;
 * a product with a constant matrix (``A @ u``, ``np.dot(A, u)``, ``u @ A.T``
   with ``A`` a float array or any ``scipy.sparse`` matrix, also ``A_sparse @
   u``), ``np.sum``/``mean``/``trace``/``cumsum`` and ``np.linalg.norm``'s sum
@@ -1024,6 +1026,7 @@ class ArrayTape:
         self.labels = tuple(labels)
         self._label_starts = [s for s, _ in self.labels]
         self._pattern = None
+        self._plan = None
 
     # --- sizes ---------------------------------------------------------------------
     @property
@@ -1053,9 +1056,32 @@ class ArrayTape:
     def _kargs(self):
         return (self.ops, self.ia, self.ib, self.ic, self.pc, self.lptr, self.lidx, self.lval)
 
+    def _nodes(self):
+        """The node program of :func:`_array_kernels.sweep_nodes` (built once):
+        ``(nop, nst, nsz, na, nb, nc, xptr, xsrc, n_rows, pc, lptr, lidx, lval)``."""
+        if self._plan is None:
+            nop = np.ascontiguousarray(self.node_op, dtype=_I64)
+            nst = np.ascontiguousarray(self.node_start, dtype=_I64)
+            nsz, na, nb, nc, xptr, xsrc, status = AK.plan_nodes(nop, nst, self.ia, self.ib,
+                                                                self.ic, _I64(self.n_rows))
+            if status >= 0:
+                raise FlexkinError(f"array node {status}: its partner rows are not a "
+                                   "contiguous run (an inconsistent tape)")
+            self._plan = (nop, nst, nsz, na, nb, nc, xptr, xsrc, _I64(self.n_rows), self.pc,
+                          self.lptr, self.lidx, self.lval)
+        return self._plan
+
+    @property
+    def n_cols(self) -> int:
+        """Columns of a coefficient array ``(K + 1, n_cols)``: the rows, then the
+        gather columns of operands that are not contiguous runs."""
+        return self.n_rows + int(self._nodes()[7].shape[0])
+
     # --- errors ----------------------------------------------------------------------
     def domain_error(self, row: int, T=None) -> TaylorDomainError:
-        """The typed error for a failure at ``row`` (as :meth:`Tape.domain_error`)."""
+        """The typed error for a failure at ``row`` (as :meth:`Tape.domain_error`);
+        ``T``, if given, holds coefficients as ``(orders, n_cols)``: a row with a
+        non-finite one is reported as an overflow."""
         row = int(row)
         op = int(self.ops[row])
         if op == K.PARTNER:
@@ -1067,7 +1093,7 @@ class ArrayTape:
             node = int(np.searchsorted(self.node_start, row, side="right") - 1)
             if self._label_starts[j] == int(self.node_start[node]):
                 label = self.labels[j][1]
-        if T is not None and not np.all(np.isfinite(T[row])):
+        if T is not None and not np.all(np.isfinite(T[:, row])):
             msg = K.OVERFLOW_MESSAGE
         else:
             msg = K.DOMAIN_MESSAGES.get(op, f"{name} is not analytic here")
@@ -1087,18 +1113,18 @@ class ArrayTape:
         return x
 
     # --- evaluation ------------------------------------------------------------------
-    def _order0(self, x, T):
-        T[: self.n_in, 0] = x
-        f = AK.sweep_order(T, *self._kargs(), self.n_in, _I64(0))
+    def _order0(self, x, C):
+        C[0, : self.n_in] = x
+        f = AK.sweep_nodes(C, *self._nodes(), _I64(0))
         if f >= 0:
             raise self.domain_error(f)
 
     def values(self, x) -> np.ndarray:
         """Outputs at inputs ``x`` (order 0)."""
         x = self._inputs(x)
-        T = np.empty((self.n_rows, 1))
-        self._order0(x, T)
-        return T[self.out, 0]
+        C = np.empty((1, self.n_cols))
+        self._order0(x, C)
+        return C[0, self.out]
 
     def series(self, coeffs) -> np.ndarray:
         """Output Taylor coefficients for input coefficients ``coeffs`` (K+1, n_in).
@@ -1108,12 +1134,17 @@ class ArrayTape:
         """
         coeffs = checked_coeffs(coeffs, self.n_in)
         order = coeffs.shape[0] - 1
-        T = np.zeros((self.n_rows, order + 1))
-        T[: self.n_in] = coeffs.T
-        f = AK.sweep_orders(T, *self._kargs(), self.n_in, _I64(0), _I64(order))
-        if f >= 0:
-            raise self.domain_error(f, T)
-        return T[self.out].T.copy()
+        C = np.zeros((order + 1, self.n_cols))
+        C[:, : self.n_in] = coeffs
+        nodes = self._nodes()
+        n_in, n_rows = _I64(self.n_in), _I64(self.n_rows)
+        for k in range(order + 1):
+            f = AK.sweep_nodes(C, *nodes, _I64(k))
+            if f < 0:
+                f = AK.first_nonfinite(C, n_in, n_rows, _I64(k))
+            if f >= 0:
+                raise self.domain_error(f, C[k:k + 1])
+        return C[:, self.out]
 
     def _row_pattern(self):
         if self._pattern is None:
@@ -1136,10 +1167,10 @@ class ArrayTape:
         _, _, indptr, indices = self._row_pattern()
         return indptr, indices
 
-    def _gradients(self, T):
+    def _gradients(self, C):
         gptr, gidx, _, _ = self._row_pattern()
         gval = np.zeros(gidx.shape[0])
-        f = AK.row_gradients(T, *self._kargs(), gptr, gidx, gval, self.n_in)
+        f = AK.row_gradients(C[0], *self._kargs(), gptr, gidx, gval, self.n_in)
         if f >= 0:
             raise self.domain_error(f)
         return gval
@@ -1157,10 +1188,10 @@ class ArrayTape:
         exists but the derivative does not: ``sqrt`` at 0).
         """
         x = self._inputs(x)
-        T = np.empty((self.n_rows, 1))
-        self._order0(x, T)
-        gval = self._gradients(T)
-        return T[self.out, 0], self._out_data(gval)
+        C = np.empty((1, self.n_cols))
+        self._order0(x, C)
+        gval = self._gradients(C)
+        return C[0, self.out], self._out_data(gval)
 
     def jacobian_csr(self, x):
         """Outputs and the Jacobian as a ``scipy.sparse.csr_matrix`` (n_out, n_in)."""
@@ -1257,10 +1288,16 @@ class ArraySweep:
             raise InputError(f"`K` must be an integer >= 0, got {K_!r}")
         self.tape = tape
         self.K = int(K_)
-        self.T = np.zeros((tape.n_rows, self.K + 1))
+        #: the coefficients, one row per order: ``C[k, r]`` (see :mod:`._array_kernels`)
+        self.C = np.zeros((self.K + 1, tape.n_cols))
         self.gval = None
         self._k_set = -1
         self._base_k = -1  # the order whose column holds the zero-input coefficients
+
+    @property
+    def T(self) -> np.ndarray:
+        """The coefficients as ``(n_cols, K + 1)`` (a transposed view of :attr:`C`)."""
+        return self.C.T
 
     def begin(self, U0):
         """Order 0 and the Jacobian values at ``U0``: ``(r, data)`` as
@@ -1268,18 +1305,19 @@ class ArraySweep:
         tape = self.tape
         U0 = tape._inputs(U0)
         self._base_k = -1
-        tape._order0(U0, self.T)
-        f = AK.first_nonfinite(self.T, tape.n_in, _I64(0))
+        C = self.C
+        tape._order0(U0, C)
+        f = AK.first_nonfinite(C, _I64(tape.n_in), _I64(tape.n_rows), _I64(0))
         if f >= 0:
-            raise tape.domain_error(f, self.T[:, :1])
-        self.gval = tape._gradients(self.T)
+            raise tape.domain_error(f, C[:1])
+        self.gval = tape._gradients(C)
         if not np.all(np.isfinite(self.gval)):
             raise TaylorDomainError("jacobian", K.OVERFLOW_MESSAGE)
         self._k_set = 0
         if self.K >= 1:  # order 1 with a zero order-1 input is 0 in every row
-            self.T[:, 1] = 0.0
+            C[1] = 0.0
             self._base_k = 1
-        return self.T[tape.out, 0].copy(), tape._out_data(self.gval)
+        return C[0, tape.out], tape._out_data(self.gval)
 
     def _check_k(self, k, need):
         if self.gval is None:
@@ -1295,15 +1333,16 @@ class ArraySweep:
         self._check_k(k, 1)
         tape = self.tape
         k = int(k)
-        self.T[: tape.n_in, k] = 0.0
-        f = AK.sweep_order(self.T, *tape._kargs(), tape.n_in, _I64(k))
+        C = self.C
+        C[k, : tape.n_in] = 0.0
+        f = AK.sweep_nodes(C, *tape._nodes(), _I64(k))
         if f < 0:
-            f = AK.first_nonfinite(self.T, tape.n_in, _I64(k))
+            f = AK.first_nonfinite(C, _I64(tape.n_in), _I64(tape.n_rows), _I64(k))
         if f >= 0:
-            raise tape.domain_error(f, self.T[:, k:k + 1])
+            raise tape.domain_error(f, C[k:k + 1])
         self._k_set = k - 1
         self._base_k = k
-        return self.T[tape.out, k].copy()
+        return C[k, tape.out]
 
     def set_input(self, k, Uk):
         """Set the inputs' order-``k`` coefficient to ``Uk`` and every row's with it."""
@@ -1316,7 +1355,8 @@ class ArraySweep:
         if self._base_k != k:  # the zero-input coefficients of order k first
             self.rhs(k)
         gptr, gidx, _, _ = tape._row_pattern()
-        AK.add_gradient_order(self.T, tape.ops, gptr, gidx, self.gval, tape.n_in, k, Uk)
+        AK.add_gradient_order(self.C, tape.ops, gptr, gidx, self.gval, tape.n_in, k, Uk,
+                              tape._nodes()[7])
         self._k_set = k
         self._base_k = -1
 
