@@ -24,7 +24,8 @@ fold (stopped one step after it; ``tol = residual_tol = 1e-14 / h**2``),
 Part 3, ``order``: the Taylor recurrences themselves, for elementwise-heavy
 residuals (``bratu``: ``np.diff`` and ``lam * exp(u)``; ``beam``: the flexure's
 ``sin``/``cos`` energy form, ``models.beam``; ``chain``: products of shifted
-slices) and linear ones (``linear``: ``u @ A_sparse.T + lam``; ``sparse``: the
+slices; ``loop``: the Bratu residual as scalar code, a loop over ``u[i]``, whose
+nodes have one row each) and linear ones (``linear``: ``u @ A_sparse.T + lam``; ``sparse``: the
 Bratu residual with a ``scipy.sparse`` matrix), at each ``n`` of ``--order-ns``:
 one whole series to order K = 20 (``series``) and the ANM recurrence
 (``sweep``: ``rhs(k)`` and ``set_input(k, U_k)`` for k = 1..20 after
@@ -356,13 +357,21 @@ def order_residuals(n):
         a, b, c = w[:-2], w[1:-1], w[2:]
         return a * b * c + lam * a * c - b * b * b + (a - c) * (b + lam) * u
 
+    def loop(u, lam):  # scalar code: nodes of one row each
+        r = []
+        for i in range(n):
+            left = u[i - 1] if i > 0 else 0.0
+            right = u[i + 1] if i < n - 1 else 0.0
+            r.append(left - 2.0 * u[i] + right + h * h * lam * np.exp(u[i]))
+        return r
+
     def linear(u, lam):
         return u @ A_T + lam
 
     def sparse(u, lam):
         return u @ A_T + h * h * lam * np.exp(u)
 
-    return {"bratu": bratu, "beam": beam, "chain": chain, "linear": linear,
+    return {"bratu": bratu, "beam": beam, "chain": chain, "loop": loop, "linear": linear,
             "sparse": sparse}
 
 
@@ -454,7 +463,6 @@ def _compile_set(which):
     ops = np.array([0, 12], i64)
     t0 = time.process_time()
     if which == "new":
-        AK.plan_nodes(z, z, z, z, z, i64(2))
         AK.sweep_nodes(C, z, z, z, z, z, z, np.zeros(3, i64), z, i64(2), np.zeros(2), z, z,
                        np.zeros(2), i64(0))
         AK.first_nonfinite(C, i64(0), i64(2), i64(0))
@@ -478,8 +486,8 @@ def part_compile(rounds):
     ``node_order`` that the previous ones call, each in fresh processes."""
     print("Part 4: compile time, cold numba cache (s, CPU, a fresh process each; "
           f"best of {rounds})")
-    print("  new = plan_nodes, sweep_nodes (node_block and _conv inlined), first_nonfinite, "
-          "add_gradient_order")
+    print("  new = sweep_nodes (with node_block, _conv and node_order on C.T), "
+          "first_nonfinite, add_gradient_order (plan_nodes is numpy)")
     print("  old = the previous sweep_order, sweep_orders, first_nonfinite, "
           "add_gradient_order, with the scalar node_order they call")
     print("  node_order = the scalar kernel alone (compiled for the scalar tape in any case)")

@@ -8,14 +8,17 @@ the order-``k`` coefficients of a node's elements are contiguous. Columns
 columns*: copies of operand rows that an elementwise node reads in an order
 that is not a contiguous run (``lam`` broadcast to every element, ``u[::2]``,
 ``u[perm]``), filled order by order just before the node that reads them
-(:func:`plan_nodes` builds them once per tape).
+(:func:`plan_nodes`, numpy, builds them once per tape).
 
 Evaluation is node by node (:func:`sweep_nodes`): the opcode of an array node
 is dispatched once, and :func:`node_block` runs the recurrence of the scalar
 kernel (:func:`continuation._kernels.node_order`: the same formulas, the same
 order of the floating-point operations, hence bit-identical values, and the
 same domain checks) as loops over the node's elements, whose operands are
-contiguous runs of columns. A *linear* node (opcode :data:`LINEAR`, a product
+contiguous runs of columns, in blocks of :data:`BLOCK` elements. A node of one
+row (scalar code, ``u[i]`` in a loop) is evaluated by ``node_order`` itself, on
+the transposed view ``C.T`` (the scalar kernel's layout), which costs less per
+node than the loops' set-up. A *linear* node (opcode :data:`LINEAR`, a product
 with a constant matrix, a sum, a cumulative sum) computes each of its rows as
 ``sum_e lval[e] * C[k, lidx[e]]`` over its entries ``lptr[r] .. lptr[r+1]``,
 O(nnz) per order.
@@ -51,91 +54,68 @@ LINEAR = 64
 BLOCK = 1024
 
 
-@njit(cache=True)
-def _reads_b(op):
-    return (op == K.ADD or op == K.SUB or op == K.MUL or op == K.DIV or op == K.ASIN
-            or op == K.ACOS or op == K.ATAN or op == K.ATAN2)
-
-
-@njit(cache=True)
-def _writes_c(op):
-    # the partner column (cos of SIN, cosh of SINH, 1 +- tan^2 of TAN/TANH) is written
-    return op == K.SIN or op == K.SINH or op == K.TAN or op == K.TANH
-
-
-@njit(cache=True)
-def _operand(idx, s, m, n_rows, xsrc, nx):
-    """Base column of the operand rows ``idx[s:s+m]``: their first row when they are
-    a contiguous run, else new gather columns (appended to ``xsrc``)."""
-    if m == 0:
-        return 0, nx
-    b0 = idx[s]
-    run = True
-    for e in range(1, m):
-        if idx[s + e] != b0 + e:
-            run = False
-            break
-    if run:
-        return b0, nx
-    for e in range(m):
-        xsrc[nx + e] = idx[s + e]
-    return n_rows + nx, nx + m
-
-
-@njit(cache=True)
 def plan_nodes(nop, nst, ia, ib, ic, n_rows):
-    """Per array node: its size and the base columns of its operands a, b, c.
+    """Per array node: its size and the base columns of its operands a, b, c (numpy).
 
     Returns ``(nsz, na, nb, nc, xptr, xsrc, status)``: node ``d`` has ``nsz[d]``
-    rows from ``nst[d]``, reads operand a at columns ``na[d] .. na[d] + nsz[d]``
-    (the same for b and c), and fills, before it is evaluated, the gather columns
-    ``n_rows + xptr[d] .. n_rows + xptr[d + 1]`` with the rows ``xsrc[...]``.
-    ``status`` is -1, or a node whose partner rows are not a contiguous run (the
+    rows from ``nst[d]`` and reads operand a at columns ``na[d] .. na[d] + nsz[d]``
+    (the same for b and c): its first row when the operand's rows are a contiguous
+    run, else gather columns ``n_rows + xptr[d] ..`` (``xptr[d] .. xptr[d + 1]``
+    for all the node's gathered operands, a then b then c), filled before the node
+    is evaluated with the rows ``xsrc[...]``. ``status`` is -1, or a node whose
+    partner rows (written by SIN, SINH, TAN, TANH) are not a contiguous run (the
     builder never makes one).
     """
     nn = nst.shape[0]
-    nsz = np.zeros(nn, dtype=np.int64)
-    na = np.zeros(nn, dtype=np.int64)
-    nb = np.zeros(nn, dtype=np.int64)
-    nc = np.zeros(nn, dtype=np.int64)
+    nsz = np.diff(np.append(nst, n_rows)).astype(np.int64)
+    live = (nsz > 0) & ~np.isin(nop, (K.INPUT, K.CONST, K.PARTNER, LINEAR))
+    first = np.minimum(nst, max(n_rows - 1, 0))
+    node_of_row = np.repeat(np.arange(nn), nsz)
+    inner = np.ones(n_rows, dtype=bool)  # rows that are not the first of their node
+    inner[nst[nsz > 0]] = False
+
+    def is_run(idx):
+        brk = np.zeros(n_rows, dtype=bool)
+        brk[1:] = idx[1:] != idx[:-1] + 1
+        return np.bincount(node_of_row, weights=brk & inner, minlength=nn) == 0
+
+    slots = (ia, ib, ic)
+    uses = (live, live & np.isin(nop, (K.ADD, K.SUB, K.MUL, K.DIV, K.ASIN, K.ACOS, K.ATAN,
+                                       K.ATAN2)), live & (nop == K.ATAN2))
+    runs = [is_run(idx) for idx in slots]
+    writes_c = live & np.isin(nop, (K.SIN, K.SINH, K.TAN, K.TANH))
+    bad = np.flatnonzero(writes_c & ~runs[2])
+    status = int(bad[0]) if bad.size else -1
+    gathered = np.stack([u & ~r for u, r in zip(uses, runs)], axis=1)  # (nn, 3)
+    seg_size = np.where(gathered, nsz[:, None], 0)
+    seg_off = np.cumsum(seg_size.ravel()).reshape(nn, 3) - seg_size  # node-major order
     xptr = np.zeros(nn + 1, dtype=np.int64)
-    xsrc = np.empty(max(3 * n_rows, 1), dtype=np.int64)
-    nx = 0
-    status = -1
-    for d in range(nn):
-        s = nst[d]
-        e = nst[d + 1] if d + 1 < nn else n_rows
-        m = e - s
-        nsz[d] = m
-        op = nop[d]
-        if m > 0 and not (op == K.INPUT or op == K.CONST or op == K.PARTNER or op == LINEAR):
-            na[d], nx = _operand(ia, s, m, n_rows, xsrc, nx)
-            if _reads_b(op):
-                nb[d], nx = _operand(ib, s, m, n_rows, xsrc, nx)
-            if op == K.ATAN2:
-                nc[d], nx = _operand(ic, s, m, n_rows, xsrc, nx)
-            elif _writes_c(op):
-                c0 = ic[s]
-                for q in range(1, m):
-                    if ic[s + q] != c0 + q:
-                        status = d
-                nc[d] = c0
-        xptr[d + 1] = nx
-    return nsz, na, nb, nc, xptr, xsrc[:nx].copy(), status
+    np.cumsum(seg_size.sum(axis=1), out=xptr[1:])
+    bases = []
+    for s, (idx, u) in enumerate(zip(slots, uses)):
+        base = np.where(u, idx[first], 0) if n_rows else np.zeros(nn, np.int64)
+        if s == 2:
+            base = np.where(writes_c, idx[first] if n_rows else 0, base)
+        bases.append(np.where(gathered[:, s], n_rows + seg_off[:, s], base).astype(np.int64))
+    d, s = np.nonzero(gathered)  # the segments, node-major, a b c within a node
+    m = nsz[d]
+    rows = np.repeat(nst[d] - np.cumsum(m) + m, m) + np.arange(int(m.sum()))
+    which = np.repeat(s, m)
+    xsrc = np.select([which == 0, which == 1], [ia[rows], ib[rows]], ic[rows]) if rows.size \
+        else np.zeros(0, np.int64)
+    return nsz, bases[0], bases[1], bases[2], xptr, xsrc.astype(np.int64), status
 
 
 @njit(cache=True)
-def _conv(C, y, k, x0, z0, m, j0, j1, jw, sgn):
-    """``y[e] += (c_j X_j[e]) Z_{k-j}[e]`` for ``j`` in ``j0 .. j1 - 1``, ``X_j`` and
-    ``Z_j`` the order-``j`` coefficients of the columns ``x0 ..`` and ``z0 ..``,
-    ``c_j = sgn * j`` (``jw``) or ``sgn``: every sum of the scalar recurrences
-    (``c_j = 1``: ``X Z``; ``-1``: a subtraction, exactly)."""
+def _conv(C, k, Y, X, Z, M, j0, j1, jw, sgn):
+    """``C[k, Y + e] += (c_j C[j, X + e]) C[k - j, Z + e]`` for ``j`` in ``j0 .. j1 - 1``
+    and the ``M`` elements ``e``, ``c_j = sgn * j`` (``jw``) or ``sgn``: every sum of
+    the scalar recurrences (``c_j = 1``: ``X Z``; ``-1``: a subtraction, exactly).
+    Column offsets are unsigned (no negative-index wraparound: the loop vectorises)."""
     for j in range(j0, j1):
         c = sgn * j if jw else sgn
-        X = C[j, x0:x0 + m]
-        Z = C[k - j, z0:z0 + m]
-        for e in range(m):
-            y[e] += (c * X[e]) * Z[e]
+        for e in range(M):
+            C[k, Y + e] += (c * C[j, X + e]) * C[k - j, Z + e]
 
 
 @njit(cache=True)
@@ -144,294 +124,283 @@ def node_block(C, op, i0, m, a0, b0, c0, pc, k):
 
     Operand ``x`` of element ``e`` is column ``x0 + e``. The recurrences of
     :func:`continuation._kernels.node_order`, evaluated in the same order, with
-    its domain checks; returns -1 or the first row that failed. The loops run
-    over 1-D views of contiguous columns (so that they vectorise).
+    its domain checks; returns -1 or the first row that failed.
     """
-    y = C[k, i0:i0 + m]
-    p = pc[i0:i0 + m]
+    # unsigned column offsets: no negative-index wraparound, so the loops vectorise
+    I = np.uint64(i0)
+    Ia = np.uint64(a0)
+    Ib = np.uint64(b0)
+    Ic = np.uint64(c0)
+    M = np.uint64(m)
     if op == K.CONST:
         if k == 0:
-            for e in range(m):
-                y[e] = p[e]
+            for e in range(M):
+                C[k, I + e] = pc[I + e]
         else:
-            for e in range(m):
-                y[e] = 0.0
+            for e in range(M):
+                C[k, I + e] = 0.0
         return -1
-    A = C[k, a0:a0 + m]
     if op == K.ADD or op == K.SUB:
-        B = C[k, b0:b0 + m]
         if op == K.ADD:
-            for e in range(m):
-                y[e] = A[e] + B[e]
+            for e in range(M):
+                C[k, I + e] = C[k, Ia + e] + C[k, Ib + e]
         else:
-            for e in range(m):
-                y[e] = A[e] - B[e]
+            for e in range(M):
+                C[k, I + e] = C[k, Ia + e] - C[k, Ib + e]
         return -1
     if op == K.NEG:
-        for e in range(m):
-            y[e] = -A[e]
+        for e in range(M):
+            C[k, I + e] = -C[k, Ia + e]
         return -1
     if op == K.ADDC:
         if k == 0:
-            for e in range(m):
-                y[e] = A[e] + p[e]
+            for e in range(M):
+                C[k, I + e] = C[k, Ia + e] + pc[I + e]
         else:
-            for e in range(m):
-                y[e] = A[e]
+            for e in range(M):
+                C[k, I + e] = C[k, Ia + e]
         return -1
     if op == K.RSUBC:
         if k == 0:
-            for e in range(m):
-                y[e] = p[e] - A[e]
+            for e in range(M):
+                C[k, I + e] = pc[I + e] - C[k, Ia + e]
         else:
-            for e in range(m):
-                y[e] = -A[e]
+            for e in range(M):
+                C[k, I + e] = -C[k, Ia + e]
         return -1
     if op == K.MULC:
-        for e in range(m):
-            y[e] = p[e] * A[e]
+        for e in range(M):
+            C[k, I + e] = pc[I + e] * C[k, Ia + e]
         return -1
-    A0 = C[0, a0:a0 + m]
     if op == K.MUL:
-        for e in range(m):
-            y[e] = 0.0
-        _conv(C, y, k, a0, b0, m, 0, k + 1, False, 1.0)
+        for e in range(M):
+            C[k, I + e] = 0.0
+        _conv(C, k, I, Ia, Ib, M, 0, k + 1, False, 1.0)
         return -1
     if op == K.SQR:
-        for e in range(m):
-            y[e] = 0.0
+        for e in range(M):
+            C[k, I + e] = 0.0
         h = (k + 1) // 2
-        _conv(C, y, k, a0, a0, m, 0, h, False, 1.0)
+        _conv(C, k, I, Ia, Ia, M, 0, h, False, 1.0)
         if k % 2 == 0:
-            Ah = C[k // 2, a0:a0 + m]
-            for e in range(m):
-                y[e] = y[e] * 2.0 + Ah[e] * Ah[e]
+            for e in range(M):
+                C[k, I + e] = C[k, I + e] * 2.0 + C[k // 2, Ia + e] * C[k // 2, Ia + e]
         else:
-            for e in range(m):
-                y[e] *= 2.0
+            for e in range(M):
+                C[k, I + e] *= 2.0
         return -1
     if op == K.DIV or op == K.RDIVC:
         # y = a / b (b the divisor); RDIVC: y = p / a
-        d0 = b0 if op == K.DIV else a0
-        D0 = C[0, d0:d0 + m]
-        for e in range(m):
-            if D0[e] == 0.0:
-                return i0 + e
+        Id = Ib if op == K.DIV else Ia
+        for e in range(M):
+            if C[0, Id + e] == 0.0:
+                return i0 + np.int64(e)
         if op == K.DIV:
-            for e in range(m):
-                y[e] = A[e]
+            for e in range(M):
+                C[k, I + e] = C[k, Ia + e]
         elif k == 0:
-            for e in range(m):
-                y[e] = p[e]
+            for e in range(M):
+                C[k, I + e] = pc[I + e]
         else:
-            for e in range(m):
-                y[e] = 0.0
-        _conv(C, y, k, i0, d0, m, 0, k, False, -1.0)
-        for e in range(m):
-            y[e] /= D0[e]
+            for e in range(M):
+                C[k, I + e] = 0.0
+        _conv(C, k, I, I, Id, M, 0, k, False, -1.0)
+        for e in range(M):
+            C[k, I + e] /= C[0, Id + e]
         return -1
-    Y0 = C[0, i0:i0 + m]
     if op == K.SQRT:
         if k == 0:
-            for e in range(m):
-                if not A0[e] >= 0.0:
-                    return i0 + e
-                y[e] = math.sqrt(A0[e])
+            for e in range(M):
+                if not C[0, Ia + e] >= 0.0:
+                    return i0 + np.int64(e)
+                C[k, I + e] = math.sqrt(C[0, Ia + e])
             return -1
-        for e in range(m):
-            if Y0[e] == 0.0:
-                return i0 + e
-        for e in range(m):
-            y[e] = A[e]
-        _conv(C, y, k, i0, i0, m, 1, k, False, -1.0)
-        for e in range(m):
-            y[e] /= 2.0 * Y0[e]
+        for e in range(M):
+            if C[0, I + e] == 0.0:
+                return i0 + np.int64(e)
+        for e in range(M):
+            C[k, I + e] = C[k, Ia + e]
+        _conv(C, k, I, I, I, M, 1, k, False, -1.0)
+        for e in range(M):
+            C[k, I + e] /= 2.0 * C[0, I + e]
         return -1
     if op == K.EXP or op == K.EXPM1:
         if k == 0:
-            for e in range(m):
-                a = A0[e]
+            for e in range(M):
+                a = C[0, Ia + e]
                 if op == K.EXP:
                     v = math.exp(a) if a < 709.78 else math.inf
                 else:
                     v = math.expm1(a) if a < 709.78 else math.inf
                 if not math.isfinite(v):
-                    return i0 + e
-                y[e] = v
+                    return i0 + np.int64(e)
+                C[k, I + e] = v
             return -1
         if op == K.EXP:
-            for e in range(m):
-                y[e] = 0.0
+            for e in range(M):
+                C[k, I + e] = 0.0
         else:
-            for e in range(m):
-                y[e] = k * A[e]
-        _conv(C, y, k, a0, i0, m, 1, k + 1, True, 1.0)
-        for e in range(m):
-            y[e] /= k
+            for e in range(M):
+                C[k, I + e] = k * C[k, Ia + e]
+        _conv(C, k, I, Ia, I, M, 1, k + 1, True, 1.0)
+        for e in range(M):
+            C[k, I + e] /= k
         return -1
     if op == K.LOG or op == K.LOG1P:
         lo = 0.0 if op == K.LOG else -1.0
-        for e in range(m):
-            if not A0[e] > lo:
-                return i0 + e
+        for e in range(M):
+            if not C[0, Ia + e] > lo:
+                return i0 + np.int64(e)
         if k == 0:
             if op == K.LOG:
-                for e in range(m):
-                    y[e] = math.log(A0[e])
+                for e in range(M):
+                    C[k, I + e] = math.log(C[0, Ia + e])
             else:
-                for e in range(m):
-                    y[e] = math.log1p(A0[e])
+                for e in range(M):
+                    C[k, I + e] = math.log1p(C[0, Ia + e])
             return -1
-        for e in range(m):
-            y[e] = 0.0
-        _conv(C, y, k, i0, a0, m, 1, k, True, 1.0)
+        for e in range(M):
+            C[k, I + e] = 0.0
+        _conv(C, k, I, I, Ia, M, 1, k, True, 1.0)
         if op == K.LOG:
-            for e in range(m):
-                y[e] = (A[e] - y[e] / k) / A0[e]
+            for e in range(M):
+                C[k, I + e] = (C[k, Ia + e] - C[k, I + e] / k) / C[0, Ia + e]
         else:
-            for e in range(m):
-                y[e] = (A[e] - y[e] / k) / (1.0 + A0[e])
+            for e in range(M):
+                C[k, I + e] = (C[k, Ia + e] - C[k, I + e] / k) / (1.0 + C[0, Ia + e])
         return -1
     if op == K.POW or op == K.CBRT:
         if k == 0:
-            for e in range(m):
-                a = A0[e]
+            for e in range(M):
+                a = C[0, Ia + e]
                 if op == K.CBRT:
                     v = abs(a) ** (1.0 / 3.0)
                     if v > 0.0:
                         v = (2.0 * v + abs(a) / (v * v)) / 3.0  # one Newton step
-                    y[e] = v if a >= 0.0 else -v
-                elif a == 0.0 and p[e] > 0.0:
-                    y[e] = 0.0  # the value is defined; higher orders are not
+                    C[k, I + e] = v if a >= 0.0 else -v
+                elif a == 0.0 and pc[I + e] > 0.0:
+                    C[k, I + e] = 0.0  # the value is defined; higher orders are not
                 elif not a > 0.0:
-                    return i0 + e
+                    return i0 + np.int64(e)
                 else:
-                    y[e] = a ** p[e]
+                    C[k, I + e] = a ** pc[I + e]
             return -1
-        for e in range(m):
-            if (A0[e] == 0.0) if op == K.CBRT else (not A0[e] > 0.0):
-                return i0 + e
-        for e in range(m):
-            y[e] = 0.0
+        for e in range(M):
+            if (C[0, Ia + e] == 0.0) if op == K.CBRT else (not C[0, Ia + e] > 0.0):
+                return i0 + np.int64(e)
+        for e in range(M):
+            C[k, I + e] = 0.0
         for j in range(1, k + 1):
-            Aj = C[j, a0:a0 + m]
-            Yj = C[k - j, i0:i0 + m]
-            for e in range(m):
-                y[e] += ((p[e] + 1.0) * j - k) * Aj[e] * Yj[e]
-        for e in range(m):
-            y[e] /= k * A0[e]
+            for e in range(M):
+                C[k, I + e] += ((pc[I + e] + 1.0) * j - k) * C[j, Ia + e] * C[k - j, I + e]
+        for e in range(M):
+            C[k, I + e] /= k * C[0, Ia + e]
         return -1
-    yc = C[k, c0:c0 + m]
     if op == K.SIN or op == K.SINH:
         if k == 0:
             if op == K.SIN:
-                for e in range(m):
-                    y[e] = math.sin(A0[e])
-                    yc[e] = math.cos(A0[e])
+                for e in range(M):
+                    C[k, I + e] = math.sin(C[0, Ia + e])
+                    C[k, Ic + e] = math.cos(C[0, Ia + e])
             else:
-                for e in range(m):
-                    y[e] = math.sinh(A0[e])
-                    yc[e] = math.cosh(A0[e])
+                for e in range(M):
+                    C[k, I + e] = math.sinh(C[0, Ia + e])
+                    C[k, Ic + e] = math.cosh(C[0, Ia + e])
             return -1
-        for e in range(m):
-            y[e] = 0.0
-            yc[e] = 0.0
-        _conv(C, y, k, a0, c0, m, 1, k + 1, True, 1.0)
-        _conv(C, yc, k, a0, i0, m, 1, k + 1, True, 1.0)
+        for e in range(M):
+            C[k, I + e] = 0.0
+            C[k, Ic + e] = 0.0
+        _conv(C, k, I, Ia, Ic, M, 1, k + 1, True, 1.0)
+        _conv(C, k, Ic, Ia, I, M, 1, k + 1, True, 1.0)
         if op == K.SIN:
-            for e in range(m):
-                y[e] /= k
-                yc[e] = -yc[e] / k
+            for e in range(M):
+                C[k, I + e] /= k
+                C[k, Ic + e] = -C[k, Ic + e] / k
         else:
-            for e in range(m):
-                y[e] /= k
-                yc[e] /= k
+            for e in range(M):
+                C[k, I + e] /= k
+                C[k, Ic + e] /= k
         return -1
     if op == K.TAN or op == K.TANH:
         if k == 0:
-            for e in range(m):
-                a = A0[e]
+            for e in range(M):
+                a = C[0, Ia + e]
                 if op == K.TAN:
                     if abs(math.cos(a)) <= K._TAN_POLE * max(1.0, abs(a)):
-                        return i0 + e
+                        return i0 + np.int64(e)
                     v = math.tan(a)
                 else:
                     v = math.tanh(a)
                 if not math.isfinite(v):
-                    return i0 + e
-                y[e] = v
+                    return i0 + np.int64(e)
+                C[k, I + e] = v
                 if op == K.TAN:
-                    yc[e] = 1.0 + v * v
+                    C[k, Ic + e] = 1.0 + v * v
                 else:
                     # sech^2 directly: 1 - tanh^2 cancels (it is exactly 0 from |a0| ~ 19.1)
                     ch = math.cosh(a)
-                    yc[e] = 1.0 / (ch * ch)
+                    C[k, Ic + e] = 1.0 / (ch * ch)
             return -1
         sg = 1.0 if op == K.TAN else -1.0
-        for e in range(m):
-            y[e] = 0.0
-            yc[e] = 0.0
-        _conv(C, y, k, a0, c0, m, 1, k + 1, True, 1.0)
-        for e in range(m):
-            y[e] /= k
-        _conv(C, yc, k, i0, i0, m, 0, k + 1, False, 1.0)
-        for e in range(m):
-            yc[e] = sg * yc[e]
+        for e in range(M):
+            C[k, I + e] = 0.0
+            C[k, Ic + e] = 0.0
+        _conv(C, k, I, Ia, Ic, M, 1, k + 1, True, 1.0)
+        for e in range(M):
+            C[k, I + e] /= k
+        _conv(C, k, Ic, I, I, M, 0, k + 1, False, 1.0)
+        for e in range(M):
+            C[k, Ic + e] = sg * C[k, Ic + e]
         return -1
-    B0 = C[0, b0:b0 + m]
     if op == K.ASIN or op == K.ACOS or op == K.ATAN:
         # y' * s = +-a' with s = sqrt(1 - a^2) (ATAN: y' * q = a', q = 1 + a^2) in node b
         if k == 0:
-            for e in range(m):
-                a = A0[e]
+            for e in range(M):
+                a = C[0, Ia + e]
                 if op == K.ATAN:
-                    y[e] = math.atan(a)
+                    C[k, I + e] = math.atan(a)
                 elif not abs(a) <= 1.0:
-                    return i0 + e
+                    return i0 + np.int64(e)
                 else:
-                    y[e] = math.asin(a) if op == K.ASIN else math.acos(a)
+                    C[k, I + e] = math.asin(a) if op == K.ASIN else math.acos(a)
             return -1
         if op != K.ATAN:
-            for e in range(m):
-                if not B0[e] > 0.0:
-                    return i0 + e
-        for e in range(m):
-            y[e] = 0.0
-        _conv(C, y, k, i0, b0, m, 1, k, True, 1.0)
+            for e in range(M):
+                if not C[0, Ib + e] > 0.0:
+                    return i0 + np.int64(e)
+        for e in range(M):
+            C[k, I + e] = 0.0
+        _conv(C, k, I, I, Ib, M, 1, k, True, 1.0)
         if op == K.ACOS:
-            for e in range(m):
-                y[e] = (-A[e] - y[e] / k) / B0[e]
+            for e in range(M):
+                C[k, I + e] = (-C[k, Ia + e] - C[k, I + e] / k) / C[0, Ib + e]
         else:
-            for e in range(m):
-                y[e] = (A[e] - y[e] / k) / B0[e]
+            for e in range(M):
+                C[k, I + e] = (C[k, Ia + e] - C[k, I + e] / k) / C[0, Ib + e]
         return -1
     if op == K.ATAN2:
-        Q0 = C[0, c0:c0 + m]
-        for e in range(m):
-            if not Q0[e] > 0.0:
-                return i0 + e
+        for e in range(M):
+            if not C[0, Ic + e] > 0.0:
+                return i0 + np.int64(e)
         if k == 0:
-            for e in range(m):
-                y[e] = math.atan2(A0[e], B0[e])
+            for e in range(M):
+                C[k, I + e] = math.atan2(C[0, Ia + e], C[0, Ib + e])
             return -1
-        for e in range(m):
-            y[e] = 0.0
+        for e in range(M):
+            C[k, I + e] = 0.0
         for j in range(1, k + 1):
-            Aj = C[j, a0:a0 + m]
-            Bj = C[j, b0:b0 + m]
-            Ak = C[k - j, a0:a0 + m]
-            Bk = C[k - j, b0:b0 + m]
-            for e in range(m):
-                y[e] += j * (Aj[e] * Bk[e] - Bj[e] * Ak[e])
-        _conv(C, y, k, i0, c0, m, 1, k, True, -1.0)
-        for e in range(m):
-            y[e] /= k * Q0[e]
+            for e in range(M):
+                C[k, I + e] += j * (C[j, Ia + e] * C[k - j, Ib + e]
+                                    - C[j, Ib + e] * C[k - j, Ia + e])
+        _conv(C, k, I, I, Ic, M, 1, k, True, -1.0)
+        for e in range(M):
+            C[k, I + e] /= k * C[0, Ic + e]
         return -1
     if op == K.ABS:
-        for e in range(m):
-            if A0[e] == 0.0 and k > 0:
-                return i0 + e
-            y[e] = A[e] if A0[e] > 0.0 else -A[e]
+        for e in range(M):
+            if C[0, Ia + e] == 0.0 and k > 0:
+                return i0 + np.int64(e)
+            C[k, I + e] = C[k, Ia + e] if C[0, Ia + e] > 0.0 else -C[k, Ia + e]
         return -1
     return i0  # an opcode without a recurrence
 
@@ -440,6 +409,7 @@ def node_block(C, op, i0, m, a0, b0, c0, pc, k):
 def sweep_nodes(C, nop, nst, nsz, na, nb, nc, xptr, xsrc, n_rows, pc, lptr, lidx, lval, k):
     """Every node after the inputs at order ``k``; -1 or the first row that failed."""
     y = C[k]
+    CT = C.T  # (n_cols, K + 1): the layout of the scalar kernel, for nodes of one row
     for d in range(1, nop.shape[0]):
         for q in range(xptr[d], xptr[d + 1]):
             y[n_rows + q] = y[xsrc[q]]
@@ -453,11 +423,17 @@ def sweep_nodes(C, nop, nst, nsz, na, nb, nc, xptr, xsrc, n_rows, pc, lptr, lidx
                     s += lval[e] * y[lidx[e]]
                 y[r] = s
         elif op != K.PARTNER and op != K.INPUT:
-            # in blocks of BLOCK elements: the order-k coefficients being accumulated
-            # stay in the L1 cache while the lower orders stream past
             a0 = na[d]
             b0 = nb[d]
             c0 = nc[d]
+            if m == 1:
+                # a node of one row (scalar code, ``u[i]`` in a loop): the scalar kernel
+                # itself on the transposed view, without the loops' set-up per node
+                if K.node_order(CT, i0, op, a0, b0, c0, pc[i0], k) != 0:
+                    return i0
+                continue
+            # in blocks of BLOCK elements: the order-k coefficients being accumulated
+            # stay in the L1 cache while the lower orders stream past
             for e0 in range(0, m, BLOCK):
                 f = node_block(C, op, i0 + e0, min(BLOCK, m - e0), a0 + e0, b0 + e0,
                                c0 + e0, pc, k)

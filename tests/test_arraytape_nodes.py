@@ -128,3 +128,34 @@ def test_a_domain_error_reports_the_first_failing_element(where):
     with pytest.raises(TaylorDomainError) as ea:
         at.series(C)
     assert ea.value.node == log_start + where
+
+
+def scalar_ops(u, lam):
+    """The same recurrences as scalar code: every node has one row (the path through
+    the scalar kernel on the transposed coefficients)."""
+    a, b, s, r = u[0], u[1], u[2], u[3]
+    return [a + b, a - s, -r, a + 1.5, 2.0 - b, 3.0 * s, a * b, s * r, s ** 2, a / (b + 1.0),
+            1.0 / (b + 0.5), np.sqrt(s + 0.1), np.exp(r), np.expm1(a), np.log(b + 0.2),
+            np.log1p(s), a ** 2.5, np.cbrt(r - 0.3), np.sin(s), np.cos(b), np.sinh(r),
+            np.cosh(a), np.tan(a), np.tanh(s), np.arcsin(0.9 * r), np.arccos(0.8 * b),
+            np.arctan(b), np.arctan2(s, r + 0.1), np.abs(b - 0.35), np.hypot(a, r),
+            lam * np.exp(a), lam * s + lam ** 2, np.sin(lam) * b, a / lam]
+
+
+def test_nodes_of_one_row_are_bit_identical_to_the_scalar_tape():
+    call = lambda x: scalar_ops(x[:-1], x[-1])  # noqa: E731
+    at, st_ = trace_array(scalar_ops, 5, call=call), trace(scalar_ops, 5, call=call)
+    sizes = np.diff(np.append(at.node_start, at.n_rows))
+    assert np.all(sizes[1:] == 1)
+    rng = np.random.default_rng(3)
+    C = rng.normal(size=(13, 5)) * 0.2
+    C[0] = [0.3, 0.45, 0.2, 0.55, 0.7]
+    np.testing.assert_array_equal(at.values(C[0]), st_.values(C[0]))
+    np.testing.assert_array_equal(at.series(C), st_.series(C))
+    x = C[0].copy()
+    x[1] = -0.4                # log(b + 0.2) of a negative number
+    with pytest.raises(TaylorDomainError) as ea:
+        at.values(x)
+    with pytest.raises(TaylorDomainError) as es:
+        st_.values(x)
+    assert str(ea.value) == str(es.value)
