@@ -52,6 +52,7 @@ import math
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from numba import njit
 
 from . import _kernels as K
 from ._workspace import STATUS_NOT_CONVERGED, STATUS_OK, STATUS_SINGULAR, _Workspace
@@ -122,6 +123,7 @@ class BorderedLU:
 
     def __init__(self, lu, sigma: float, scale: float):
         self.lu = lu
+        self.data = self.t = None  # (set by factor_bordered: the values of J and t)
         self.sigma = sigma
         m = lu.shape[0]
         self.m = m
@@ -168,6 +170,7 @@ def factor_bordered(pattern, data, t):
     except RuntimeError:  # "Factor is exactly singular"
         return None, 0.0
     blu = BorderedLU(lu, sigma, scale)
+    blu.data, blu.t = data, t  # (the matrix factorised, unscaled: for the dip estimates)
     return blu, blu.rcond
 
 
@@ -248,6 +251,9 @@ class _SparseWorkspace(_Workspace):
         self.rcond = math.nan
         self.error: TaylorDomainError | None = None
         self.lu = None        # the factors of the last bordered matrix (series)
+        self.lu_prev = None   # ...and of the one before (the previous step start)
+        self.lu_at = None     # the factors of the last :meth:`sign_logdet_at`
+        self._start_vector = None
         self.r = np.zeros(m - 1)
         self.data = None      # the Jacobian's values at the last series point
         self.border = None
@@ -276,6 +282,7 @@ class _SparseWorkspace(_Workspace):
         U = np.ascontiguousarray(U, dtype=float)
         t = np.ascontiguousarray(t, dtype=float)
         sw = self.sweep
+        self.lu_prev = self.lu
         self.lu = None
         try:
             r, data = sw.begin(U)
@@ -448,6 +455,7 @@ class _SparseWorkspace(_Workspace):
         if not np.all(np.isfinite(data)):
             raise TaylorDomainError("probe", "the Jacobian is not finite at the polynomial point")
         lu, _ = factor_bordered(self.pattern, data, np.ascontiguousarray(t, dtype=float))
+        self.lu_at = lu
         if lu is None:
             return 0, -math.inf
         return lu.sign_logdet()
@@ -471,6 +479,214 @@ class _SparseWorkspace(_Workspace):
                 vals[q] = math.nan
                 continue
             vals[q] = -math.inf if sign == 0 else g
+
+    def estimated_logdets(self, coeffs, a_arr, refs, vals) -> np.ndarray:
+        """Estimates of ``log |det [J(U(a)); t(a)^T]|`` at the points ``a_arr`` of the
+        polynomial ``coeffs`` without a factorisation (the values
+        :meth:`bordered_logdets` computes by a sparse LU at each point).
+
+        ``refs`` are two ``(a, lu)`` pairs: :class:`BorderedLU` factors the step
+        already made, of the bordered matrices ``B_0`` at the segment's start (``a =
+        0``) and ``B_1`` at its end (``a = a_1``), whose log-determinants ``g_0, g_1``
+        the factors give exactly. At a point ``a`` the nearer one, ``B_r``, gives
+        ``log |det B(a)| = g_r + log |det (I - E)|``, ``E = I - B_r^-1 B(a)``, and
+        :func:`krylov_logdet` estimates the second term from the few extreme
+        eigenvalues of ``E`` (Arnoldi: per iteration one solve with ``B_r``'s factors and
+        one product with ``B(a)``, O(fill); ``B(a)`` is assembled from the tape's sparse
+        Jacobian, O(nnz)). That is where a dip shows: ``B(a)`` nearly singular is an
+        eigenvalue of ``E`` near 1. The rest of the spectrum (many small eigenvalues:
+        the smooth drift of the determinant, e.g. a lower-order term of a discretised
+        operator changing along the branch) is not resolved; its share of the whole
+        segment's change, ``bulk = g_1 - g_0 - (estimate from B_0 at a_1)``, is
+        distributed linearly in ``a`` (its first-order Taylor model: ``E`` is linear in
+        ``a - a_r`` to first order). The middle sample is estimated from both ends;
+        they must agree to :data:`KRYLOV_CHECK_TOL` (an a posteriori check of the
+        model: it fails where the factors are too ill-conditioned for the solves, or
+        the segment too long for the linear model), and the lower is taken.
+
+        An eigenvalue of ``B_r^-1 B(a)`` below :data:`KRYLOV_OUTLIER` in modulus (the
+        matrix lost more than half its size in one direction, on the way to a dip)
+        makes the estimates inconclusive too: one Krylov vector resolves one copy of a
+        repeated eigenvalue only (two symmetric modes going singular together, as on
+        the 2-D Bratu square, show half their dip), and a dip of ``INTERIOR_DIP_DROP``
+        shared by up to three such directions needs one of them below this.
+
+        Returns whether each estimate is conclusive (every Arnoldi estimate settled
+        within :data:`KRYLOV_MAX_ITER` iterations, no eigenvalue below the outlier
+        limit, the check passed); ``vals`` gets ``nan`` where the point leaves the
+        domain or nothing is conclusive.
+        """
+        cc = np.ascontiguousarray(coeffs, dtype=float)
+        m = cc.shape[1]
+        a_arr = np.asarray(a_arr, dtype=float)
+        ok = np.zeros(a_arr.size, dtype=bool)
+        vals[:] = math.nan
+        if len(refs) != 2 or any(lu is None or lu.data is None for _, lu in refs):
+            return ok
+        (_, lu0), (a1, lu1) = refs
+        a1 = float(a1)
+        if not a1 > 0.0:
+            return ok
+        if self._start_vector is None:
+            v0 = np.random.default_rng(KRYLOV_SEED).standard_normal(m)
+            self._start_vector = v0 / np.linalg.norm(v0)
+        v0 = self._start_vector
+        g0, g1 = lu0.sign_logdet()[1], lu1.sign_logdet()[1]
+        d01, settled, _, mu = krylov_logdet(lu0, _BorderedOperator(self.pattern, lu1.data, lu1.t),
+                                            v0)
+        if not (settled and math.isfinite(d01) and mu >= KRYLOV_OUTLIER):
+            return ok
+        bulk = (g1 - g0) - d01  # (the part of the segment's change Arnoldi does not see)
+        mid = int(np.argmin(np.abs(a_arr - 0.5 * a1)))
+        U = np.empty(m)
+        t = np.empty(m)
+        est = np.full(a_arr.size, math.nan)
+        for q, a in enumerate(a_arr):
+            K.poly_point_tangent(cc, float(a), U, t)
+            if not (np.all(np.isfinite(t)) and np.all(np.isfinite(U))):
+                return ok
+            try:
+                _, data = self.tape.jacobian_sparse(U)
+            except TaylorDomainError:
+                return ok
+            if not np.all(np.isfinite(data)):
+                return ok
+            B = _BorderedOperator(self.pattern, data, t.copy())
+            sides = (0, 1) if q == mid else ((0,) if a <= 0.5 * a1 else (1,))
+            found = []
+            for side in sides:
+                if side == 0:
+                    d, settled, _, mu = krylov_logdet(lu0, B, v0)
+                    e = g0 + d + (a / a1) * bulk
+                else:
+                    d, settled, _, mu = krylov_logdet(lu1, B, v0)
+                    e = g1 + d - ((a1 - a) / a1) * bulk
+                if not (settled and math.isfinite(e) and mu >= KRYLOV_OUTLIER):
+                    return ok
+                found.append(e)
+            if len(found) == 2 and abs(found[0] - found[1]) > KRYLOV_CHECK_TOL:
+                return ok
+            est[q] = min(found)
+        vals[:] = est
+        ok[:] = True
+        return ok
+
+
+@njit(cache=True)
+def _bordered_matvec(indptr, indices, data, t, x, out):
+    """``out = [J; t^T] x`` (``J`` in CSR: ``indptr, indices, data``)."""
+    n = indptr.size - 1
+    for i in range(n):
+        s = 0.0
+        for p in range(indptr[i], indptr[i + 1]):
+            s += data[p] * x[indices[p]]
+        out[i] = s
+    s = 0.0
+    for j in range(x.size):
+        s += t[j] * x[j]
+    out[n] = s
+
+
+class _BorderedOperator:
+    """``[J; t^T]`` as an operator (``B @ x``), ``J`` the values ``data`` on the tape's
+    pattern: a compiled product, no matrix assembled."""
+
+    def __init__(self, pattern, data, t):
+        self.pattern = pattern
+        self.data = np.ascontiguousarray(data, dtype=float)
+        self.t = np.ascontiguousarray(t, dtype=float)
+        self.shape = (pattern.m, pattern.m)
+
+    def __matmul__(self, x):
+        out = np.empty(self.shape[0])
+        _bordered_matvec(self.pattern.J_indptr, self.pattern.J_indices, self.data, self.t,
+                         np.ascontiguousarray(x, dtype=float), out)
+        return out
+
+
+#: :func:`krylov_logdet`: at least this many and at most this many Arnoldi iterations...
+KRYLOV_MIN_ITER = 3
+KRYLOV_MAX_ITER = 12
+#: ...the estimate has settled when two successive ones differ by at most this (in log).
+KRYLOV_TOL = 0.05
+#: The Krylov space is invariant (the estimate exact on it) when the next Arnoldi
+#: vector's norm after orthogonalisation is below this times its norm before.
+KRYLOV_BREAKDOWN = 1e-10
+#: :meth:`_SparseWorkspace.estimated_logdets`: an eigenvalue of ``B_ref^-1 B(a)`` below this
+#: in modulus makes the estimates inconclusive (a factorisation decides).
+KRYLOV_OUTLIER = 0.5
+#: :meth:`_SparseWorkspace.estimated_logdets`: largest difference (in log) between the
+#: two estimates of the middle sample, from the segment's start and from its end.
+KRYLOV_CHECK_TOL = 0.5
+#: Seed of the fixed pseudo-random start vector of the Arnoldi iterations.
+KRYLOV_SEED = 20261215
+
+
+def krylov_logdet(ref, B, v0, *, min_iter: int | None = None, max_iter: int | None = None,
+                  tol: float | None = None):
+    """Estimate ``log |det (ref^-1 B)|`` with Arnoldi iterations, no factorisation of ``B``.
+
+    With ``E = I - ref^-1 B`` (``ref`` the factors of a nearby matrix, with a
+    ``solve`` method), ``det (ref^-1 B) = det (I - E)``. After ``k`` Arnoldi
+    iterations on ``E`` from ``v0`` (``E V_k = V_k H_k + h v_(k+1) e_k^T``, each
+    iteration one solve with ``ref`` and one product with ``B``, twice-orthogonalised)
+    the estimate is ``log |det (I_k - H_k)|``, the sum of ``log |1 - theta|`` over the
+    Ritz values ``theta`` of ``E``.
+
+    What it guarantees: the estimate is exact (to rounding) when the Krylov space
+    becomes invariant (``h`` negligible: e.g. ``B`` differs from ``ref``'s matrix in
+    fewer than ``k`` columns, or not at all). Otherwise it is the log-determinant of
+    ``I - E`` on the Krylov space; eigenvalues of ``E`` near 1 (``B`` nearly singular:
+    a determinant dip) are isolated extreme eigenvalues, which Arnoldi resolves first.
+    What it misses is the part of the spectrum of ``E`` the space has not reached, small
+    when ``B`` is close to ``ref``'s matrix or ``E`` is compact-like (a lower-order change
+    of a discretised elliptic operator, as on the Bratu problems and the beam). The
+    estimate is declared settled when two successive ones differ by at most ``tol``
+    after ``min_iter`` iterations (or on breakdown); else it is not conclusive (defaults:
+    :data:`KRYLOV_MIN_ITER`, :data:`KRYLOV_MAX_ITER`, :data:`KRYLOV_TOL`).
+
+    Returns
+    -------
+    (estimate, settled, iterations, mu_min)
+        ``mu_min`` is the smallest ``|1 - theta|``: the smallest eigenvalue modulus of
+        ``ref^-1 B`` the space resolved (1 when ``B`` is ``ref``'s matrix).
+    """
+    min_iter = KRYLOV_MIN_ITER if min_iter is None else min_iter
+    max_iter = KRYLOV_MAX_ITER if max_iter is None else max_iter
+    tol = KRYLOV_TOL if tol is None else tol
+    m = B.shape[0]
+    k_max = min(max_iter, m)
+    V = np.empty((k_max + 1, m))
+    H = np.zeros((k_max + 1, k_max))
+    V[0] = v0
+    prev = math.nan
+    est = 0.0
+    k = 0
+    settled = False
+    for j in range(k_max):
+        v = V[j]
+        w = v - ref.solve(B @ v)
+        w_norm = float(np.linalg.norm(w))
+        Vj = V[: j + 1]
+        h = Vj @ w
+        w -= h @ Vj
+        h2 = Vj @ w  # (the second orthogonalisation)
+        w -= h2 @ Vj
+        H[: j + 1, j] = h + h2
+        beta = float(np.linalg.norm(w))
+        H[j + 1, j] = beta
+        k = j + 1
+        sign, est = np.linalg.slogdet(np.eye(k) - H[:k, :k])
+        est = float(est)
+        if sign == 0 or not math.isfinite(est):
+            return (est if sign != 0 else -math.inf), False, k, 0.0
+        if beta <= KRYLOV_BREAKDOWN * w_norm or (k >= min_iter and abs(est - prev) <= tol):
+            settled = True
+            break
+        prev = est
+        V[k] = w / beta
+    mu = np.abs(np.linalg.eigvals(np.eye(k) - H[:k, :k]))
+    return est, settled, k, float(np.min(mu))
 
 
 #: Pseudo-random bordering rows tried by :func:`null_vector` after ``e_lam`` (fixed seed).
@@ -578,5 +794,6 @@ def scaled_rcond(B, sweeps: int) -> float:
     return 1.0 / (norm1 * est)
 
 
-__all__ = ["DIAG_PIVOT_THRESH", "PERMC_SPEC", "equilibrated_rcond", "factorize", "lu_sign_logdet",
+__all__ = ["DIAG_PIVOT_THRESH", "PERMC_SPEC", "equilibrated_rcond", "factorize", "krylov_logdet",
+           "lu_sign_logdet",
            "null_vector", "scaled_rcond"]

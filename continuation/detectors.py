@@ -34,7 +34,7 @@ from ._pieces import bounded_end_pieces
 from .bifurcation import (analyze_point, clean_series, jacobian_scale, locate_bifurcation,
                            locate_dip, series_indicator)
 from .branch import Segment, SpecialPoint
-from .errors import TaylorDomainError
+from .errors import InputError, TaylorDomainError
 
 if TYPE_CHECKING:  # (the continuer imports this module)
     from .anm import ANMContinuer
@@ -63,6 +63,15 @@ DIP_SAMPLES = np.array([0.25, 0.5, 0.75])
 #: An interior dip: the smallest probed log-modulus is below both ends' by more than this
 #: (about log 10: a tenth of the smaller end value).
 INTERIOR_DIP_DROP = 2.3
+#: Sparse engine: the estimated interior log-moduli (no factorisation) rule a dip out
+#: only when they stay above the dip limit by at least this (half of
+#: :data:`INTERIOR_DIP_DROP`); nearer than that the samples are factorised.
+DIP_ESTIMATE_MARGIN = 1.15
+#: How :class:`DipDetector` probes a segment's interior on the sparse engine.
+DIP_PROBES = ("estimate", "factor")
+#: (private switch: the probe of the detectors :func:`default_detectors` makes; the tests
+#: set it to ``"factor"`` for the comparison runs)
+_DIP_PROBE = "estimate"
 #: A dip at the previous step start: its log-modulus is below the larger of its two
 #: neighbours by more than this.
 STEP_DIP_DROP = 0.5
@@ -298,37 +307,85 @@ class DipDetector(_DetectorBase):
     """Even crossings (a bifurcation without a sign change): the bordered
     determinant dips without changing sign, at the previous step start (phase
     ``"start"``) or inside the last segment (``"start"`` and ``"end"``). Looked for
-    only where the sign did not change."""
+    only where the sign did not change.
+
+    Inside a segment the determinant is probed at :data:`DIP_SAMPLES`. On the dense
+    engine by a compiled LU at each sample. On the sparse engine (``probe="estimate"``,
+    the default) first without any factorisation: from the factors the step already
+    made at the segment's ends (:meth:`~continuation._sparse._SparseWorkspace.estimated_logdets`,
+    Arnoldi on ``I - B_ref^-1 B(a)``, O(fill) per iteration); only when these estimates
+    do not rule a dip out by :data:`DIP_ESTIMATE_MARGIN` (or are not conclusive) are the
+    samples factorised as on the dense engine, and that exact test decides. So the
+    detection is the factorising probe's wherever the estimates are within the margin
+    of the exact values. ``probe="factor"`` always factorises (the comparison runs).
+    :attr:`probe_counts` counts the segments probed (``"segments"``), those settled by
+    the estimates alone (``"estimated"``), those that fell back to factorising
+    (``"fallback"``: the estimates were inconclusive, e.g. an eigenvalue of
+    ``B_ref^-1 B(a)`` below :data:`~continuation._sparse.KRYLOV_OUTLIER`; ``"near"``:
+    they were within the margin of a dip) and the sparse factorisations made
+    (``"factorisations"``).
+    """
 
     name = "determinant minimum"
+
+    def __init__(self, cont: ANMContinuer, probe: str = "estimate"):
+        super().__init__(cont)
+        if probe not in DIP_PROBES:
+            raise InputError(f"`probe` must be one of {DIP_PROBES}, got {probe!r}")
+        self.probe = probe
+        self.probe_counts = {"segments": 0, "estimated": 0, "fallback": 0, "near": 0,
+                             "factorisations": 0}
 
     def observe(self, ctx: StepContext) -> Detection | None:
         cont = self.cont
         if ctx.phase == "start" and not ctx.sign_changed:
             if len(cont._logdet) >= 3 and _safe(self._dip):
                 return Detection(stop=True)
-            if cont.segments and _safe(self._interior_dip, ctx.logdet):
+            if cont.segments and _safe(self._interior_dip, ctx.logdet, ctx.phase):
                 return Detection(stop=True)
         elif ctx.phase == "end" and not (ctx.sign_changed or ctx.singular_end):
-            if _safe(self._interior_dip, ctx.logdet):
+            if _safe(self._interior_dip, ctx.logdet, ctx.phase):
                 return Detection(stop=True)
         return None
 
-    def _interior_dip(self, g_end: float) -> bool:
+    def _references(self, phase: str, seg):
+        """The factors the step already made near the last segment, ``(a, lu)``: at the
+        phase ``"start"`` those of the previous step start (the segment's start) and of
+        this one (its end); at ``"end"`` those of the segment's start and of the
+        determinant just taken at the branch end."""
+        ws = self.cont.ws
+        if phase == "start":
+            return [(0.0, ws.lu_prev), (seg.a_max, ws.lu)]
+        return [(0.0, ws.lu), (seg.a_max, ws.lu_at)]
+
+    def _interior_dip(self, g_end: float, phase: str = "start") -> bool:
         """The bordered determinant is much smaller inside the last segment than at
         both its ends (an even crossing inside one long step): look for it there."""
         cont = self.cont
         seg = cont.segments[-1]
         g_start = cont._logdet[-2] if len(cont._logdet) >= 2 else g_end
         ws = cont._probe
+        limit = min(g_start, g_end) - INTERIOR_DIP_DROP
         vals = np.empty(DIP_SAMPLES.size)
+        a_arr = DIP_SAMPLES * seg.a_max
+        counts = self.probe_counts
+        counts["segments"] += 1
+        if ws.sparse and self.probe == "estimate":
+            ok = ws.estimated_logdets(seg.coeffs, a_arr, self._references(phase, seg), vals)
+            if ok.all():
+                if float(np.min(vals)) - cont._rows >= limit + DIP_ESTIMATE_MARGIN:
+                    counts["estimated"] += 1
+                    return False  # no dip: ruled out without a factorisation
+                counts["near"] += 1
+            else:
+                counts["fallback"] += 1
         if ws.sparse:  # (sparse LUs at the samples)
-            ws.bordered_logdets(seg.coeffs, DIP_SAMPLES * seg.a_max, vals)
+            counts["factorisations"] += DIP_SAMPLES.size
+            ws.bordered_logdets(seg.coeffs, a_arr, vals)
         else:
-            K.bordered_logdets(ws.T, ws.G, *ws.args, ws.out, seg.coeffs, DIP_SAMPLES * seg.a_max,
-                               vals)
+            K.bordered_logdets(ws.T, ws.G, *ws.args, ws.out, seg.coeffs, a_arr, vals)
         inner = float(np.min(vals)) - cont._rows
-        if not inner < min(g_start, g_end) - INTERIOR_DIP_DROP:  # (a nan, a domain error, is not a dip)
+        if not inner < limit:  # (a nan, a domain error, is not a dip)
             return False
         return self._dip(candidates=(-1,))
 
@@ -390,7 +447,7 @@ def default_detectors(cont: ANMContinuer) -> list:
     """The detectors that ``cont.options`` selects, in the order they run."""
     if cont.options.bifurcations == "off":
         return []
-    return [SignChangeDetector(cont), DipDetector(cont), SeriesDetector(cont)]
+    return [SignChangeDetector(cont), DipDetector(cont, probe=_DIP_PROBE), SeriesDetector(cont)]
 
 
 __all__ = ["Detection", "Detector", "DipDetector", "SeriesDetector", "SignChangeDetector",

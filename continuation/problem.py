@@ -318,10 +318,23 @@ class Problem:
             return self.jacobian_sparse_U(self._U(u, lam))[1].toarray()
         return self.tape.jacobian(self._U(u, lam))[1]
 
-    def jacobian_U(self, U):
-        """``(R(U), dR/dU)`` for ``U`` of shape (n+1,) (a dense array; on the sparse
-        engine assembled from :meth:`jacobian_sparse_U`, O(nonzeros) work and the
-        ``n (n + 1)`` array itself)."""
+    def jacobian_U(self, U, *, sparse: bool = False):
+        """``(R(U), dR/dU)`` for ``U`` of shape (n+1,).
+
+        Parameters
+        ----------
+        U : (n + 1,) array
+        sparse : bool, optional
+            ``False`` (default): ``dR/dU`` as a dense ``(n, n + 1)`` array (on the sparse
+            engine assembled from the sparse values: O(nonzeros) work, but the
+            ``n (n + 1)`` array itself, O(n^2) memory). ``True``: as a
+            ``scipy.sparse.csr_array`` with the tape's structure (as
+            :meth:`jacobian_sparse_U`; O(nonzeros) memory), on either engine.
+        """
+        if not isinstance(sparse, (bool, np.bool_)):
+            raise InputTypeError(f"`sparse` must be a bool, got {sparse!r}")
+        if sparse:
+            return self.jacobian_sparse_U(U)
         if self.sparse:
             r, J = self.jacobian_sparse_U(U)
             return r, J.toarray()
