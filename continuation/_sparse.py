@@ -499,17 +499,21 @@ class _SparseWorkspace(_Workspace):
         operator changing along the branch) is not resolved; its share of the whole
         segment's change, ``bulk = g_1 - g_0 - (estimate from B_0 at a_1)``, is
         distributed linearly in ``a`` (its first-order Taylor model: ``E`` is linear in
-        ``a - a_r`` to first order). The middle sample is estimated from both ends;
-        they must agree to :data:`KRYLOV_CHECK_TOL` (an a posteriori check of the
-        model: it fails where the factors are too ill-conditioned for the solves, or
-        the segment too long for the linear model), and the lower is taken.
+        ``a - a_r`` to first order). Every sample is estimated from both ends (the
+        value kept is the nearer end's); at the middle one they must agree to
+        :data:`KRYLOV_CHECK_TOL` (an a posteriori check of the model: it fails where the
+        factors are too ill-conditioned for the solves, or the segment too long for the
+        linear model), and the lower is kept.
 
-        An eigenvalue of ``B_r^-1 B(a)`` below :data:`KRYLOV_OUTLIER` in modulus (the
-        matrix lost more than half its size in one direction, on the way to a dip)
-        makes the estimates inconclusive too: one Krylov vector resolves one copy of a
-        repeated eigenvalue only (two symmetric modes going singular together, as on
-        the 2-D Bratu square, show half their dip), and a dip of ``INTERIOR_DIP_DROP``
-        shared by up to three such directions needs one of them below this.
+        An eigenvalue below :data:`KRYLOV_OUTLIER` in modulus of both ``B_0^-1 B(a)``
+        and ``B_1^-1 B(a)`` (``B(a)`` lost more than half its size in one direction
+        against both ends: on the way to a dip) makes the estimates inconclusive too:
+        one Krylov vector resolves one copy of a repeated eigenvalue only (two symmetric
+        modes going singular together, as on the 2-D Bratu square, show half their
+        dip), and a dip of ``INTERIOR_DIP_DROP`` shared by up to three such directions
+        needs one of them below this against any regular reference. (Against one end
+        only it is no sign of a dip: the determinant growing along the segment is,
+        seen from its end, such an eigenvalue.)
 
         Returns whether each estimate is conclusive (every Arnoldi estimate settled
         within :data:`KRYLOV_MAX_ITER` iterations, no eigenvalue below the outlier
@@ -532,9 +536,9 @@ class _SparseWorkspace(_Workspace):
             self._start_vector = v0 / np.linalg.norm(v0)
         v0 = self._start_vector
         g0, g1 = lu0.sign_logdet()[1], lu1.sign_logdet()[1]
-        d01, settled, _, mu = krylov_logdet(lu0, _BorderedOperator(self.pattern, lu1.data, lu1.t),
-                                            v0)
-        if not (settled and math.isfinite(d01) and mu >= KRYLOV_OUTLIER):
+        d01, settled, _, _ = krylov_logdet(lu0, _BorderedOperator(self.pattern, lu1.data, lu1.t),
+                                           v0)
+        if not (settled and math.isfinite(d01)):
             return ok
         bulk = (g1 - g0) - d01  # (the part of the segment's change Arnoldi does not see)
         mid = int(np.argmin(np.abs(a_arr - 0.5 * a1)))
@@ -552,21 +556,20 @@ class _SparseWorkspace(_Workspace):
             if not np.all(np.isfinite(data)):
                 return ok
             B = _BorderedOperator(self.pattern, data, t.copy())
-            sides = (0, 1) if q == mid else ((0,) if a <= 0.5 * a1 else (1,))
-            found = []
-            for side in sides:
-                if side == 0:
-                    d, settled, _, mu = krylov_logdet(lu0, B, v0)
-                    e = g0 + d + (a / a1) * bulk
-                else:
-                    d, settled, _, mu = krylov_logdet(lu1, B, v0)
-                    e = g1 + d - ((a1 - a) / a1) * bulk
-                if not (settled and math.isfinite(e) and mu >= KRYLOV_OUTLIER):
-                    return ok
-                found.append(e)
-            if len(found) == 2 and abs(found[0] - found[1]) > KRYLOV_CHECK_TOL:
+            d0, s0, _, mu0 = krylov_logdet(lu0, B, v0)
+            d1, s1, _, mu1 = krylov_logdet(lu1, B, v0)
+            e0 = g0 + d0 + (a / a1) * bulk
+            e1 = g1 + d1 - ((a1 - a) / a1) * bulk
+            if not (s0 and s1 and math.isfinite(e0) and math.isfinite(e1)):
                 return ok
-            est[q] = min(found)
+            if max(mu0, mu1) < KRYLOV_OUTLIER:  # (small from both ends: on the way to a dip)
+                return ok
+            if q == mid:
+                if abs(e0 - e1) > KRYLOV_CHECK_TOL:
+                    return ok
+                est[q] = min(e0, e1)
+            else:
+                est[q] = e0 if a <= 0.5 * a1 else e1
         vals[:] = est
         ok[:] = True
         return ok

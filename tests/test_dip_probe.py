@@ -122,9 +122,10 @@ def test_probe_option_is_validated():
 
 # --- no factorisation on regular branches ---------------------------------------------
 
-@pytest.mark.parametrize("model, lam_max", [(Bratu1D(1000), 3.4)], ids=["bratu1d"])
+@pytest.mark.parametrize("model, lam_max", [(Bratu1D(1000), 3.4), (Bratu2D(20), 6.6)],
+                         ids=["bratu1d", "bratu2d"])
 def test_regular_lower_branch_probes_without_factorisations(model, lam_max, monkeypatch):
-    """On the lower 1-D Bratu branch (no special point but the fold, determinant regular)
+    """On the lower Bratu branches (no special point but the fold, determinant regular)
     most segments are probed from the step's own factors: the probe factorises at most
     one segment in four (a long first step may fail the a posteriori check)."""
     rec = _Recorder(monkeypatch)
