@@ -10,7 +10,10 @@ matrix (fixed structure: the tape's Jacobian pattern and a dense last row) and
 factorised once per step by SuperLU (:func:`scipy.sparse.linalg.splu`); the
 same factors serve every order of the series, the determinant's sign and
 ``log |det|`` (from ``diag(U)`` and the parities of the row and column
-permutations: O(n), no second factorisation).
+permutations: O(n), no second factorisation), and the estimates of the
+determinant inside a segment that the dip detector needs
+(:meth:`_SparseWorkspace.estimated_logdets`: Arnoldi iterations with the factors
+at the segment's two ends, no factorisation).
 
 The tape protocol
 -----------------
@@ -499,8 +502,10 @@ class _SparseWorkspace(_Workspace):
         operator changing along the branch) is not resolved; its share of the whole
         segment's change, ``bulk = g_1 - g_0 - (estimate from B_0 at a_1)``, is
         distributed linearly in ``a`` (its first-order Taylor model: ``E`` is linear in
-        ``a - a_r`` to first order). Every sample is estimated from both ends (the
-        value kept is the nearer end's); at the middle one they must agree to
+        ``a - a_r`` to first order). Each sample is estimated from the nearer end, and
+        from the other one too at the middle sample and where the nearer end sees an
+        eigenvalue below the outlier limit (the value kept is the nearer end's); at the
+        middle sample the two must agree to
         :data:`KRYLOV_CHECK_TOL` (an a posteriori check of the model: it fails where the
         factors are too ill-conditioned for the solves, or the segment too long for the
         linear model), and the lower is kept.
@@ -556,20 +561,27 @@ class _SparseWorkspace(_Workspace):
             if not np.all(np.isfinite(data)):
                 return ok
             B = _BorderedOperator(self.pattern, data, t.copy())
-            d0, s0, _, mu0 = krylov_logdet(lu0, B, v0)
-            d1, s1, _, mu1 = krylov_logdet(lu1, B, v0)
-            e0 = g0 + d0 + (a / a1) * bulk
-            e1 = g1 + d1 - ((a1 - a) / a1) * bulk
-            if not (s0 and s1 and math.isfinite(e0) and math.isfinite(e1)):
-                return ok
-            if max(mu0, mu1) < KRYLOV_OUTLIER:  # (small from both ends: on the way to a dip)
-                return ok
-            if q == mid:
-                if abs(e0 - e1) > KRYLOV_CHECK_TOL:
+            # the nearer end first; the other one at the middle sample (the check) and
+            # where the nearer end sees an eigenvalue below the outlier limit
+            sides = (0, 1) if a <= 0.5 * a1 else (1, 0)
+            found = {}
+            for side in sides:
+                lu, g, w = (lu0, g0, a / a1) if side == 0 else (lu1, g1, (a - a1) / a1)
+                d, settled, _, mu = krylov_logdet(lu, B, v0)
+                e = g + d + w * bulk
+                if not (settled and math.isfinite(e)):
                     return ok
-                est[q] = min(e0, e1)
+                found[side] = (e, mu)
+                if q != mid and mu >= KRYLOV_OUTLIER:
+                    break
+            if max(mu for _, mu in found.values()) < KRYLOV_OUTLIER:
+                return ok  # (small from both ends: on the way to a dip)
+            if q == mid:
+                if abs(found[0][0] - found[1][0]) > KRYLOV_CHECK_TOL:
+                    return ok
+                est[q] = min(found[0][0], found[1][0])
             else:
-                est[q] = e0 if a <= 0.5 * a1 else e1
+                est[q] = found[sides[0]][0]
         vals[:] = est
         ok[:] = True
         return ok

@@ -310,14 +310,18 @@ class DipDetector(_DetectorBase):
     only where the sign did not change.
 
     Inside a segment the determinant is probed at :data:`DIP_SAMPLES`. On the dense
-    engine by a compiled LU at each sample. On the sparse engine (``probe="estimate"``,
-    the default) first without any factorisation: from the factors the step already
-    made at the segment's ends (:meth:`~continuation._sparse._SparseWorkspace.estimated_logdets`,
-    Arnoldi on ``I - B_ref^-1 B(a)``, O(fill) per iteration); only when these estimates
-    do not rule a dip out by :data:`DIP_ESTIMATE_MARGIN` (or are not conclusive) are the
-    samples factorised as on the dense engine, and that exact test decides. So the
-    detection is the factorising probe's wherever the estimates are within the margin
-    of the exact values. ``probe="factor"`` always factorises (the comparison runs).
+    engine by a compiled LU at each sample (at n = 6 some 60 times cheaper than the
+    estimates below: ``python bench/bench_sparse.py --dense-probe``). On the sparse
+    engine (``probe="estimate"``, the default) first without any factorisation: from
+    the factors the step already made at the segment's ends
+    (:meth:`~continuation._sparse._SparseWorkspace.estimated_logdets`, Arnoldi on
+    ``I - B_ref^-1 B(a)``, O(fill) per iteration, and the Jacobian's values at the
+    samples, O(nnz)); only when these estimates do not rule a dip out by
+    :data:`DIP_ESTIMATE_MARGIN`, or are not conclusive, are the samples factorised as
+    before, and that exact test decides. So the detection is the factorising probe's
+    wherever the conclusive estimates are within the margin of the exact values (the
+    tests compare the special points of both on the 3-US, Bratu, beam and a synthetic
+    even crossing). ``probe="factor"`` always factorises (the comparison runs).
     :attr:`probe_counts` counts the segments probed (``"segments"``), those settled by
     the estimates alone (``"estimated"``), those that fell back to factorising
     (``"fallback"``: the estimates were inconclusive, e.g. an eigenvalue of

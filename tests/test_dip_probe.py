@@ -308,3 +308,34 @@ def test_jacobian_U_sparse_flag_is_validated():
     p = Bratu1D(300).problem()
     with pytest.raises(InputTypeError, match="`sparse` must be a bool"):
         p.jacobian_U(np.zeros(301), sparse="yes")
+
+
+# --- explore on the beam without lam_range (issue 10: Beam(N=1000) did not finish) ------
+
+def test_beam_explore_without_lam_range_steps_over_every_buckling_load():
+    """The mechanism behind the unbounded beam exploration, at N = 10: the trivial branch
+    theta = 0 is a straight line, its series is exact, so each step is max_step = 1000
+    long; the chain's N buckling loads P_k (eigenvalues of the linearised energy form
+    D^T C D / g, computed here with numpy) all lie inside the first step, an even number
+    of determinant sign changes: no bifurcation is seen and both directions run the whole
+    step budget out to |P| = max_steps * max_step. (At larger N the loads above 1000 are
+    found, each spawning post-buckled branches that run to the budget too: about
+    max_branches * max_steps steps.) With lam_range = (0, 4) the first load is found."""
+    N = 10
+    b = Beam(N)
+    c = 2.0 * np.ones(N)
+    c[1:] = 1.0  # l k_j / EI
+    D = np.eye(N) - np.eye(N, k=-1)
+    P_k = np.linalg.eigvalsh(D.T @ np.diag(c) @ D) / (b.l ** 2 / b.EI)
+    assert abs(P_k[0] - b.buckling_load()) <= 1e-9 * P_k[0]
+    assert P_k[-1] < 1000.0 and N % 2 == 0
+    p = b.problem()
+    dg = explore(p, np.zeros(N), 0.0, max_steps=50)
+    assert not [q for q in dg.points if "bifurcation" in q.kind]
+    assert len(dg.branches) == 2
+    for br in dg.branches:
+        assert br.branch.termination.name == "MAX_STEPS"
+        assert abs(abs(br.branch.segments[-1].end[-1]) - 50 * 1000.0) <= 1e-6
+    dg = explore(p, np.zeros(N), 0.0, lam_range=(0.0, 4.0))
+    bif = [q for q in dg.points if "bifurcation" in q.kind]
+    assert len(bif) == 1 and abs(bif[0].lam - P_k[0]) <= 1e-9
