@@ -217,14 +217,20 @@ def test_beam_diagram_same_points(monkeypatch):
     assert len(de.branches) == len(df.branches) == 4
 
 
-@pytest.mark.parametrize("model", [Bratu1D(300), Bratu2D(15)], ids=["bratu1d", "bratu2d"])
-def test_bratu_branch_same_points(monkeypatch, model):
+@pytest.mark.parametrize("model, steps, crossings",
+                         [pytest.param(Bratu1D(300), 80, 0, id="bratu1d"),
+                          pytest.param(Bratu2D(15), 80, 0, id="bratu2d-15"),
+                          pytest.param(Bratu2D(30), 40, 1, id="bratu2d-30",
+                                       marks=pytest.mark.slow)])
+def test_bratu_branch_same_points(monkeypatch, model, steps, crossings):
     """The Bratu branch from (0, 0) through the fold onto the upper branch (where the
-    bordered matrix becomes badly scaled and 2-D has bifurcation points): the same
-    special points and the same end with either probe."""
+    bordered matrix becomes badly scaled; in 2-D at N = 30 (slow) the upper branch has a multiple
+    bifurcation, a double mode of the square that the determinant only touches: an even
+    crossing, and a simple one): the same special points and the same end with either
+    probe."""
     def run():
         cont = ANMContinuer(model.problem(), np.zeros(model.n), 0.0,
-                            options=ANMOptions(bifurcations="record", max_steps=80))
+                            options=ANMOptions(bifurcations="record", max_steps=steps))
         br = cont.run()
         return br, cont.bifurcations
     (e, re), (f, _) = _both(monkeypatch, run)
@@ -232,6 +238,9 @@ def test_bratu_branch_same_points(monkeypatch, model):
     assert be.termination == bf.termination
     assert len(be.folds) == len(bf.folds) >= 1
     assert [q.kind for q in pe] == [q.kind for q in pf]
+    assert [q.info["detected_by"] for q in pe] == [q.info["detected_by"] for q in pf]
+    assert sum(q.info["detected_by"] == "determinant minimum (even crossing)"
+               for q in pe) == crossings
     for q, r in zip(pe, pf):
         assert np.max(np.abs(q.U - r.U)) <= 1e-8
     np.testing.assert_allclose(be.segments[-1].end, bf.segments[-1].end, atol=1e-8)
@@ -328,7 +337,7 @@ def test_beam_explore_without_lam_range_steps_over_every_buckling_load():
     D = np.eye(N) - np.eye(N, k=-1)
     P_k = np.linalg.eigvalsh(D.T @ np.diag(c) @ D) / (b.l ** 2 / b.EI)
     assert abs(P_k[0] - b.buckling_load()) <= 1e-9 * P_k[0]
-    assert P_k[-1] < 1000.0 and N % 2 == 0
+    assert P_k[-1] < 4.0 * N ** 2 * b.EI / b.L ** 2 < 1000.0 and N % 2 == 0
     p = b.problem()
     dg = explore(p, np.zeros(N), 0.0, max_steps=50)
     assert not [q for q in dg.points if "bifurcation" in q.kind]
