@@ -173,7 +173,9 @@ def factor_bordered(pattern, data, t):
     except RuntimeError:  # "Factor is exactly singular"
         return None, 0.0
     blu = BorderedLU(lu, sigma, scale)
-    blu.data, blu.t = data, t  # (the matrix factorised, unscaled: for the dip estimates)
+    # (the matrix factorised, unscaled, for the dip estimates; copies: the caller's arrays
+    # may be reused)
+    blu.data, blu.t = data.copy(), t.copy()
     return blu, blu.rcond
 
 
