@@ -945,22 +945,6 @@ def _poly_point(coeffs, x, U):
 
 
 @njit(cache=True)
-def _residual_maxnorm(T, ops, ia, ib, ic, pc, out, U, r):
-    """``max_i |R_i(U)|`` (NaN if a component is NaN); ``-1.0`` on a domain error."""
-    m = U.shape[0]
-    if eval_values(T, ops, ia, ib, ic, pc, m, out, U, r) >= 0:
-        return -1.0
-    res = 0.0
-    for j in range(r.shape[0]):
-        v = abs(r[j])
-        if v != v:
-            return math.nan
-        if v > res:
-            res = v
-    return res
-
-
-@njit(cache=True)
 def residual_bounded_step(T, ops, ia, ib, ic, pc, out, coeffs, a, fr, rtol, min_step, kp1,
                           cut_min, cut_max, safety, step_cut, U, r):
     """The residual bound of one ANM step in one compiled loop.
@@ -980,6 +964,8 @@ def residual_bounded_step(T, ops, ia, ib, ic, pc, out, coeffs, a, fr, rtol, min_
         is that step); ``worst`` the largest sampled residual of the last trial.
     """
     n_fr = fr.shape[0]
+    m = U.shape[0]
+    K_ = coeffs.shape[0] - 1
     evals = 0
     short = 0
     worst = math.nan
@@ -994,11 +980,25 @@ def residual_bounded_step(T, ops, ia, ib, ic, pc, out, coeffs, a, fr, rtol, min_
         n_done = 0
         for q in range(n_fr):
             x = a if q == 0 else fr[q - 1] * a
-            _poly_point(coeffs, x, U)
-            v = _residual_maxnorm(T, ops, ia, ib, ic, pc, out, U, r)
-            if v == -1.0:
+            # U = U(x) and v = max_i |R_i(U)| written out here, not by calling
+            # _poly_point and a residual helper: every jitted function a kernel calls is
+            # compiled (and the tape evaluation below it optimised) once more on its own
+            for j in range(m):
+                U[j] = 0.0
+            for k in range(K_, -1, -1):
+                for j in range(m):
+                    U[j] = U[j] * x + coeffs[k, j]
+            if eval_values(T, ops, ia, ib, ic, pc, m, out, U, r) >= 0:
                 domain = True
                 break
+            v = 0.0
+            for j in range(r.shape[0]):
+                rj = abs(r[j])
+                if rj != rj:
+                    v = math.nan
+                    break
+                if rj > v:
+                    v = rj
             n_done += 1
             if not math.isfinite(v):
                 finite = False

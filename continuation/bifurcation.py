@@ -137,21 +137,23 @@ def _probe_kernel(mode, T, G, ops, ia, ib, ic, pc, out, coeffs, P, lo, hi, s_lo,
     J = np.empty((m - 1, m))
     A = np.empty((m, m))
     piv = np.empty(m, dtype=np.int64)
+    # a run-time bool, never a literal: numba would compile _seg_bdet once per literal value
+    poly = mode != _AT_POINT
     if mode == _AT_POINT:
         for j in range(m):
             U[j] = P[0, j]
             t[j] = P[1, j]
-        st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, 0.0, False, U, t, r, J, A, piv)
+        st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, 0.0, poly, U, t, r, J, A, piv)
         return st, sg, g, 0.0
     if mode == _ON_SEGMENT:
-        st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, lo, True, U, t, r, J, A, piv)
+        st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, lo, poly, U, t, r, J, A, piv)
         return st, sg, g, lo
     if mode == _BISECT:
         for _ in range(200):
             if hi - lo <= xtol:
                 break
             mid = 0.5 * (lo + hi)
-            st, sm, _g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, mid, True, U, t, r, J, A, piv)
+            st, sm, _g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, mid, poly, U, t, r, J, A, piv)
             if st != _OK:
                 return st, 0, math.nan, mid
             if sm == 0:
@@ -162,7 +164,7 @@ def _probe_kernel(mode, T, G, ops, ia, ib, ic, pc, out, coeffs, P, lo, hi, s_lo,
                 hi = mid
         return _OK, 0, math.nan, 0.5 * (lo + hi)
     # _GOLDEN: f(a) = log|det| at a - log|det| at 0 (-inf where exactly singular)
-    st, sg, ref = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, 0.0, True, U, t, r, J, A, piv)
+    st, sg, ref = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, 0.0, poly, U, t, r, J, A, piv)
     if st != _OK:
         return st, 0, math.nan, 0.0
     if sg == 0:
@@ -173,7 +175,7 @@ def _probe_kernel(mode, T, G, ops, ia, ib, ic, pc, out, coeffs, P, lo, hi, s_lo,
     j = 0
     for q in range(9):
         x = a_max if q == 8 else q * step  # (as np.linspace(0, a_max, 9))
-        st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x, True, U, t, r, J, A, piv)
+        st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x, poly, U, t, r, J, A, piv)
         if st != _OK:
             return st, 0, math.nan, x
         vals[q] = -math.inf if sg == 0 else g - ref
@@ -184,11 +186,11 @@ def _probe_kernel(mode, T, G, ops, ia, ib, ic, pc, out, coeffs, P, lo, hi, s_lo,
     gr = (math.sqrt(5.0) - 1.0) / 2.0
     x1 = hi - gr * (hi - lo)
     x2 = lo + gr * (hi - lo)
-    st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x1, True, U, t, r, J, A, piv)
+    st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x1, poly, U, t, r, J, A, piv)
     if st != _OK:
         return st, 0, math.nan, x1
     f1 = -math.inf if sg == 0 else g - ref
-    st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x2, True, U, t, r, J, A, piv)
+    st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x2, poly, U, t, r, J, A, piv)
     if st != _OK:
         return st, 0, math.nan, x2
     f2 = -math.inf if sg == 0 else g - ref
@@ -198,7 +200,7 @@ def _probe_kernel(mode, T, G, ops, ia, ib, ic, pc, out, coeffs, P, lo, hi, s_lo,
             x2 = x1
             f2 = f1
             x1 = hi - gr * (hi - lo)
-            st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x1, True, U, t, r, J, A, piv)
+            st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x1, poly, U, t, r, J, A, piv)
             if st != _OK:
                 return st, 0, math.nan, x1
             f1 = -math.inf if sg == 0 else g - ref
@@ -207,7 +209,7 @@ def _probe_kernel(mode, T, G, ops, ia, ib, ic, pc, out, coeffs, P, lo, hi, s_lo,
             x1 = x2
             f1 = f2
             x2 = lo + gr * (hi - lo)
-            st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x2, True, U, t, r, J, A, piv)
+            st, sg, g = _seg_bdet(T, G, ops, ia, ib, ic, pc, out, coeffs, x2, poly, U, t, r, J, A, piv)
             if st != _OK:
                 return st, 0, math.nan, x2
             f2 = -math.inf if sg == 0 else g - ref
