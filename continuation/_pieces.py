@@ -17,6 +17,11 @@ steps:
   :data:`PIECE_SAMPLES` of every piece is at most ``PIECE_MARGIN * residual_tol``
   (:func:`bounded_hermite`).
 
+Both start or end at a located bifurcation point, whose own residual is that of
+the polynomial or corrected end it was located on; a connector keeps that residual
+however often it is halved, so the detectors first put the point back onto
+``R = 0`` (:func:`settle_point`).
+
 A piece that cannot be brought within the bound (:data:`MAX_HALVINGS` halvings,
 or no corrected point found) is kept as it is and reported by the callers with
 its sampled residual.
@@ -48,6 +53,17 @@ PIECE_NEWTON_RTOL = 1e-2
 #: An interior point moved by Newton more than this fraction of its piece's chord is
 #: not on the branch the piece follows (the refinement stops there).
 PIECE_MAX_MOVE = 0.25
+#: Gauss-Newton iterations of :func:`settle_point` at most.
+SETTLE_ITERATIONS = 4
+#: Singular values of ``J`` at most this times the largest are dropped by
+#: :func:`settle_point` (the kernel of ``J`` at the singular point and near it).
+SETTLE_RCOND = 1e-6
+#: :func:`settle_point` moves a point by at most this (max-norm, relative to
+#: ``max(1, |U|)``): farther, it would not be the same point.
+SETTLE_MAX_MOVE = 1e-6
+#: Unknowns above which :func:`settle_point` leaves a point as it is (it needs a
+#: dense SVD of ``J``).
+SETTLE_DENSE_MAX = 400
 
 
 def hermite(U0, t0, U1, t1, s0: float = 0.0) -> Segment:
@@ -73,6 +89,72 @@ def sampled_residual(ws, seg: Segment, fractions=PIECE_SAMPLES) -> float:
         if not v <= worst:  # (a NaN is the worst)
             worst = v if math.isfinite(v) else math.inf
     return worst
+
+
+def _maxnorm_residual(problem, U) -> float:
+    try:
+        v = float(np.max(np.abs(problem.residual_U(U))))
+    except TaylorDomainError:
+        return math.inf
+    return v if math.isfinite(v) else math.inf
+
+
+def settle_point(problem, U):
+    """A located singular point put back onto ``R = 0``.
+
+    A bifurcation point is located on a polynomial of the branch (a step's, a
+    re-expanded or a cleaned series) or at a corrected step end, so its residual
+    is that of the polynomial there: up to ``tol`` (a corrected end) or more (a
+    cleaned series is checked to 1e-6). A connector from or to the point starts
+    with that residual however often it is halved, so the point is first moved
+    onto ``R = 0`` by minimum-norm Gauss-Newton steps ``dU = -J^+ R``, ``J^+``
+    the pseudo-inverse of ``J = dR/dU`` without its singular values at most
+    :data:`SETTLE_RCOND` times the largest (``J`` is singular at the point: the
+    residual of a point off it by ``d`` is ``J d + O(|d|^2)``, and the steps
+    remove the first term). A step is kept while it at least halves the residual
+    max-norm and the point stays within :data:`SETTLE_MAX_MOVE` of where it was
+    located.
+
+    Parameters
+    ----------
+    problem : Problem
+    U : (n+1,) ndarray
+        The located point (not modified).
+
+    Returns
+    -------
+    (n+1,) ndarray
+        The settled point (a copy; ``U`` itself when no step lowers the
+        residual, or above :data:`SETTLE_DENSE_MAX` unknowns).
+    """
+    U0 = np.asarray(U, dtype=float)
+    if U0.shape[0] - 1 > SETTLE_DENSE_MAX:
+        return U0
+    r = _maxnorm_residual(problem, U0)
+    if not math.isfinite(r) or r == 0.0:
+        return U0
+    reach = SETTLE_MAX_MOVE * max(1.0, float(np.max(np.abs(U0))))
+    best, r_best = U0, r
+    for _ in range(SETTLE_ITERATIONS):
+        try:
+            R, J = problem.jacobian_U(best)
+        except TaylorDomainError:
+            break
+        if not (np.all(np.isfinite(R)) and np.all(np.isfinite(J))):
+            break
+        W, sv, Vt = np.linalg.svd(J, full_matrices=False)
+        keep = sv > SETTLE_RCOND * sv[0]
+        if not np.any(keep):
+            break
+        dU = -(Vt[keep].T @ ((W[:, keep].T @ R) / sv[keep]))
+        Un = best + dU
+        rn = _maxnorm_residual(problem, Un)
+        if not rn <= 0.5 * r_best or float(np.max(np.abs(Un - U0))) > reach:
+            break
+        best, r_best = Un, rn
+        if rn == 0.0:
+            break
+    return best if best is U0 else best.copy()
 
 
 def _branch_tangent(problem, U, along):
@@ -220,4 +302,4 @@ def bounded_end_pieces(cont, coeffs, b: float, s0: float, U, t):
     return segs + pieces, worst
 
 
-__all__ = ["bounded_end_pieces", "bounded_hermite", "hermite", "sampled_residual"]
+__all__ = ["bounded_end_pieces", "bounded_hermite", "hermite", "sampled_residual", "settle_point"]

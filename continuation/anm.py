@@ -177,11 +177,17 @@ class ANMOptions:
         Newton-corrected points of the branch, halved until the residual sampled
         at 7 interior points of every piece is at most ``residual_tol / 2``. The
         curve is continuous with a continuous tangent where connector pieces
-        join; at the bifurcation point itself the residual is zero and the
-        branch ends there. A connector that cannot be brought within the bound
-        (12 halvings, or no corrected interior point) is kept and reported with
-        its sampled residual (``meta["unbounded_connectors"]`` of the diagram;
-        ``info["end_pieces"]`` of the located point in ``branch.bifurcations``).
+        join. A located bifurcation point is first put back onto ``R = 0``
+        (:func:`~continuation._pieces.settle_point`: it is located on a
+        polynomial or at a corrected end, whose residual alone can exceed the
+        bound), so the connectors start and the branch ends at a point with the
+        residual minimum-norm Gauss-Newton leaves (below 1e-14 on the 3-US from
+        a point off by 1e-8; problems of more than 400 unknowns keep the point
+        as located). A connector that cannot be brought within the
+        bound (12 halvings, or no corrected interior point) is kept and
+        reported with its sampled residual (``meta["unbounded_connectors"]`` of
+        the diagram; ``info["end_pieces"]`` of the located point in
+        ``branch.bifurcations``).
         The one exception is the step across a bifurcation point found from the
         series with ``bifurcations="record"`` (its cleaned series is only checked
         to 1e-6 at its end). The bound is on the residual: near a singular point,

@@ -30,7 +30,7 @@ import numpy as np
 
 from . import _kernels as K
 from ._workspace import _Workspace
-from ._pieces import bounded_end_pieces
+from ._pieces import bounded_end_pieces, settle_point
 from .bifurcation import (analyze_point, clean_series, jacobian_scale, locate_bifurcation,
                            locate_dip, series_indicator)
 from .branch import Segment, SpecialPoint
@@ -187,6 +187,7 @@ class SeriesDetector(_DetectorBase):
             found = (seg(a), seg.unit_tangent(a), a, None)
             how = "series+determinant minimum"
         U, t, a, near = found
+        U = settle_point(cont.problem, U)  # (onto R = 0: the connectors start there)
         if np.max(np.abs(cont.problem.residual_U(U))) > LOCATED_RESIDUAL_FACTOR * cont.options.tol:
             return None
         if self._known(U):
@@ -258,6 +259,7 @@ class SignChangeDetector(_DetectorBase):
         if found is None:  # the sign change is not confirmed on the corrected branch
             return False
         U, t, a, near = found
+        U = settle_point(cont.problem, U)  # (onto R = 0: the connectors start there)
         an = analyze_point(cont.problem, U, scale=jacobian_scale(cont.problem, seg.start))
         geo, a_b, _ = series_indicator(seg.coeffs)
         kind = an.kind if an.kernel_dim >= 2 else "bifurcation (unconfirmed rank)"
