@@ -24,13 +24,14 @@ user runs it. Two modes:
   the tree of the git commit REF (extracted with ``git archive`` into a
   temporary directory that is put first on ``sys.path``; the same for the warm
   mode), runs alternating, and the table gives the ratio of the medians (this
-  tree / REF).
+  tree / REF); ``--cold`` takes several ``--baseline`` options, all trees
+  measured in the same run.
 
 Times on a shared machine vary by 2x or more between runs: quote the ratios of
 one run. Run from the repository root::
 
     python bench/bench_cli.py [--baseline REF] [--repeats N]
-    python bench/bench_cli.py --cold [--baseline REF] [--repeats N]
+    python bench/bench_cli.py --cold [--baseline REF ...] [--repeats N]
 
 Nothing here asserts on time.
 """
@@ -187,12 +188,12 @@ def warm(repeats: int, baseline: str | None) -> None:
               f"{med['wall'] / bw:.2f}")
 
 
-def cold(repeats: int, baseline: str | None) -> None:
+def cold(repeats: int, baselines: list[str]) -> None:
     with tempfile.TemporaryDirectory(prefix="bench_cli_cold_") as tmp:
         tmp = Path(tmp)
-        trees = {"this tree": ""}
-        if baseline:
-            trees = {f"baseline {baseline}": _extract(baseline, tmp / "baseline"), **trees}
+        trees = {f"baseline {ref}": _extract(ref, tmp / f"baseline_{i}")
+                 for i, ref in enumerate(baselines)}
+        trees["this tree"] = ""
         walls = {name: [] for name in trees}
         warms = {name: [] for name in trees}
         kernels = {name: [] for name in trees}
@@ -236,9 +237,9 @@ def cold(repeats: int, baseline: str | None) -> None:
             vals = [sum(d.values()) if k == "all" else d[k] for d in kernels[name]]
             cells.append(f"{statistics.median(vals):.2f}")
         print(f"| {k} | " + " | ".join(cells) + " |")
-    if baseline:
-        base = f"baseline {baseline}"
-        all_this = statistics.median(sum(d.values()) for d in kernels["this tree"])
+    all_this = statistics.median(sum(d.values()) for d in kernels["this tree"])
+    for ref in baselines:
+        base = f"baseline {ref}"
         all_base = statistics.median(sum(d.values()) for d in kernels[base])
         print(f"main job compile time (cold - warm), this tree / {base}: "
               f"{compile_time['this tree'] / compile_time[base]:.2f} wall, "
@@ -250,13 +251,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=5, help="runs per tree (default: 5)")
     ap.add_argument("--cold", action="store_true", help="measure the cold compile instead")
-    ap.add_argument("--baseline", metavar="REF",
-                    help="also run the tree of git commit REF (interleaved)")
+    ap.add_argument("--baseline", metavar="REF", action="append", default=[],
+                    help="also run the tree of git commit REF (interleaved); with --cold it "
+                         "may be given more than once (every tree in the same run)")
     args = ap.parse_args()
     if args.cold:
         cold(args.repeats, args.baseline)
     else:
-        warm(args.repeats, args.baseline)
+        if len(args.baseline) > 1:
+            ap.error("the warm mode takes one --baseline")
+        warm(args.repeats, args.baseline[0] if args.baseline else None)
 
 
 if __name__ == "__main__":
