@@ -1211,9 +1211,27 @@ def locate_bifurcation(ws, seg, a_lo: float, a_hi: float, *, xtol: float = 1e-14
         if s0 and s1 and s0 != s1:
             b = _bisect_sign(problem, near, 0.0, near.a_max, s0, xtol)
             U = near(b)
-            return U, near.unit_tangent(b), a_e + b, (a_e, coeffs, b)
+            # the re-expansion is kept only where it is on the branch: a fresh series
+            # asked to reach far (a step of ``max_step`` on a straight branch) can end
+            # off R = 0, while the step's own polynomial is held to the residual bound
+            if _residual_max(problem, U) <= max(REEXPANSION_RESIDUAL_FACTOR
+                                                * _residual_max(problem, seg(a)),
+                                                REEXPANSION_RESIDUAL_FLOOR):
+                return U, near.unit_tangent(b), a_e + b, (a_e, coeffs, b)
     U = seg(a)
     return U, seg.unit_tangent(a), a, None
+
+
+#: A re-expanded location is kept if its residual is at most this factor times the
+#: residual of the step's polynomial at the same point ...
+REEXPANSION_RESIDUAL_FACTOR = 10.0
+#: ... or below this floor (both at the rounding level of a converged point).
+REEXPANSION_RESIDUAL_FLOOR = 1e-12
+
+
+def _residual_max(problem, U) -> float:
+    r = np.max(np.abs(problem.residual_U(U)))
+    return float(r) if math.isfinite(r) else math.inf
 
 
 def normalized_logdet(problem, U, t, ref: float = 0.0) -> float:
