@@ -213,6 +213,11 @@ class Component:
     samples : ndarray (m, n+1), optional
         A coarse sample of the curve (lines of the uniform grid only), to match
         probes from the neighbouring azimuths.
+    link_states : list of (float, ndarray (k, n))
+        Every state of the curve (all its branches) at each probe height: the starts of
+        the verified assembly links (:func:`_link_pair`), so that a link does not depend
+        on which of the curve's states at that height the exploration happened to give
+        first.
     """
 
     z_lo: float
@@ -220,6 +225,7 @@ class Component:
     probes: list = field(default_factory=list)
     n_branches: int = 0
     samples: np.ndarray | None = None
+    link_states: list = field(default_factory=list)
 
 
 @dataclass
@@ -776,7 +782,8 @@ class _LineSolver:
                     probes.append((float(z), np.array(us[0])))
                     break
         return Component(z_lo=float(lo), z_hi=float(hi), probes=probes,
-                         n_branches=len(dg.branches))
+                         n_branches=len(dg.branches),
+                         link_states=_states_at(self, dg, zs))
 
     def _intervals(self, comps):
         iv = []
@@ -978,6 +985,30 @@ def _segment(a, b, z):
                               name="segment", lam_name="s")
 
 
+def _queries(solver, z, states):
+    """``[(height, states), ...]`` to look for on a line: ``z`` with ``states`` and, on a
+    mirror domain, ``-z`` with their base-plane mirrors."""
+    out = [(z, states)]
+    mirror = getattr(solver.mech, "mirror_z", None)
+    if solver.z_mirror and mirror is not None:
+        out.append((-z, [np.asarray(mirror(w), float) for w in states]))
+    return out
+
+
+def _reachable_at(c, z, zq):
+    """Whether curve ``c`` can hold a state queried at height ``zq`` (``zq != z``: a
+    mirror image, looked for only on a curve that does not cross ``z = 0``)."""
+    if not c.z_lo - 1e-9 <= zq <= c.z_hi + 1e-9:
+        return False
+    return zq == z or c.z_hi <= 0.0 or c.z_lo >= 0.0
+
+
+def _candidates(solver, b, z) -> set:
+    """The curves of line ``b`` that :func:`_identify` can return for height ``z``."""
+    return {j for zq, _ in _queries(solver, z, []) for j, c in enumerate(b.components)
+            if _reachable_at(c, z, zq) and c.samples is not None and len(c.samples)}
+
+
 def _identify(solver, b, z, v):
     """The curve of line ``b`` holding the solution ``v`` at height ``z``, or None.
 
@@ -991,21 +1022,16 @@ def _identify(solver, b, z, v):
     states = [np.asarray(v, float)]
     if solver.twins is not None:
         states += [np.asarray(w, float) for w in solver.twins(v)]
-    queries = [(z, states)]
-    mirror = getattr(solver.mech, "mirror_z", None)
-    if solver.z_mirror and mirror is not None:
-        queries.append((-z, [np.asarray(mirror(w), float) for w in states]))
     close = set()
-    for zq, sts in queries:
+    for zq, sts in _queries(solver, z, states):
         Q = np.array([np.append(w, zq) for w in sts])
         for j, c in enumerate(b.components):
-            if not c.z_lo - 1e-9 <= zq <= c.z_hi + 1e-9:
+            if not _reachable_at(c, z, zq) or c.samples is None or not len(c.samples):
                 continue
-            if zq != z and not (c.z_hi <= 0.0 or c.z_lo >= 0.0):
+            S = c.samples[np.abs(c.samples[:, -1] - zq) < 0.15]  # z is not periodic
+            if not len(S):
                 continue
-            if c.samples is None or not len(c.samples):
-                continue
-            d = c.samples[:, None, :] - Q[None, :, :]
+            d = S[:, None, :] - Q[None, :, :]
             d = np.where(per, _wrap(d), d)
             if float(np.min(np.max(np.abs(d), axis=2))) < 0.15:
                 close.add(j)
@@ -1023,15 +1049,60 @@ def _no_fold(segment, continuer) -> bool:
     return bool(np.all(np.polyval(c[::-1], a) > 0.0))
 
 
+def _states_at(solver, dg, zs):
+    """Every state of the diagram ``dg`` at each height of ``zs``: ``[(z, (k, n)), ...]``.
+
+    All branches; a state within 1e-7 (max-norm modulo the periods) of one kept is
+    dropped, and so is one with the same output point as a state kept (the model's
+    ``same_output_states``, where :class:`WorkspaceOptions` ``twins`` is on): a leg flip
+    maps the curve and the segment continuation onto themselves, so the twin's motion
+    reaches the flip of the same arrival, which :func:`_identify` matches to the same
+    curve. Heights the curve does not reach are left out.
+    """
+    out = []
+    for z in zs:
+        kept, known = [], []
+        for b in dg.branches:
+            for u in b.branch.at_lam(float(z)):
+                u = np.asarray(u, float)
+                if known:
+                    d = np.asarray(known) - u
+                    d = np.where(solver.periodic, _wrap(d), d)
+                    if float(np.min(np.max(np.abs(d), axis=-1))) < 1e-7:
+                        continue
+                kept.append(u)
+                known.append(u)
+                if solver.twins is not None:
+                    known.extend(np.asarray(solver.twins(u), float))
+        if kept:
+            out.append((float(z), np.array(kept)))
+    return out
+
+
+def _link_starts(c):
+    """The states ``(z, u)`` of curve ``c`` that links start from: every state at each
+    probe height (:attr:`Component.link_states`), the middle height first; the probes
+    where a component has no such states recorded."""
+    if c.link_states:
+        groups = [[(z, u) for u in us] for z, us in c.link_states]
+    else:
+        groups = [[p] for p in c.probes]
+    order = sorted(range(len(groups)), key=lambda k: abs(k - (len(groups) - 1) / 2))
+    return [s for k in order for s in groups[k]]
+
+
 def _link_pair(solver, a, b):
     """Verified assembly links from the curves of line ``a`` to those of line ``b``.
 
-    From a state ``(z, u)`` of a curve of ``a`` (its probes, the middle one first), the
-    configuration is continued by the ANM (:func:`continuation.continue_branch`) along
-    the straight segment of G from ``a`` to ``b`` at height ``z``; a fold on the way (the
-    motion cannot go on along the segment) means no link from that state. A state that
-    arrives at ``b`` is Newton-polished there and identified with a curve of ``b``
-    (:func:`_identify`); the first probe that gives a link decides for its curve.
+    From a state ``(z, u)`` of a curve of ``a`` (every state of the curve at each of its
+    probe heights, :func:`_link_starts`), the configuration is continued by the ANM
+    (:func:`continuation.continue_branch`) along the straight segment of G from ``a`` to
+    ``b`` at height ``z``; a fold on the way (the motion cannot go on along the segment)
+    means no link from that state. A state that arrives at ``b`` is Newton-polished there
+    and identified with a curve of ``b`` (:func:`_identify`). Every start is tried and
+    every curve of ``b`` reached is linked: the links are then a property of the curves
+    and the heights, not of the state of a curve the exploration happened to keep (the
+    curves are found from random seeds), nor of the order of the tries.
     Every continuation is a continuous motion of the mechanism, so a link joins two
     curves of one connected set of configurations.
     """
@@ -1039,14 +1110,17 @@ def _link_pair(solver, a, b):
         return []
     links = []
     problem_b = None
+    segments = {}  # the segment problem of each height (its tape traced once)
     for i, c in enumerate(a.components):
-        order = sorted(range(len(c.probes)), key=lambda k: abs(k - (len(c.probes) - 1) / 2))
-        for k in order:
-            z, u = c.probes[k]
+        reached = set()
+        for z, u in _link_starts(c):
+            if _candidates(solver, b, z) <= reached:
+                continue  # every curve of b this start could be identified with is linked
+            if z not in segments:
+                segments[z] = solver.mech.problem(_segment(a, b, z))
             try:
-                br = continue_branch(solver.mech.problem(_segment(a, b, z)), u, 0.0, 1,
-                                     lam_range=(-0.05, 1.0), max_steps=200,
-                                     callback=_no_fold)
+                br = continue_branch(segments[z], u, 0.0, 1, lam_range=(-0.05, 1.0),
+                                     max_steps=200, callback=_no_fold)
             except FlexkinError:
                 continue
             if br.termination != Termination.LAM_RANGE or abs(float(br.end[-1]) - 1.0) > 1e-9:
@@ -1058,9 +1132,9 @@ def _link_pair(solver, a, b):
             except NumericalError:
                 continue
             j = _identify(solver, b, z, v)
-            if j is not None:
+            if j is not None and j not in reached:
+                reached.add(j)
                 links.append(((a.key, i), (b.key, j)))
-                break
     return links
 
 
