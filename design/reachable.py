@@ -76,12 +76,15 @@ intervals overlapping on neighbouring lines (on an azimuth, consecutive radii;
 between consecutive azimuths, lines whose rho cells overlap, so that a line of a
 finer rho bisection has the coarser lines beside it as neighbours); (b)
 ``"assembly"``: connected sets of configurations, from the curves of
-neighbouring lines joined by a verified continuation: a state of a curve is
-continued by the ANM along the straight segment of G to the neighbour line at
-its height, a fold on the way means no link, and the arrival is identified
-with the one curve of the neighbour line within reach of it (a continuous
-motion of the mechanism joins the two curves). Both are computed on the
-fundamental domain.
+neighbouring lines joined by a verified continuation: every state of a curve at
+its probe heights (all its branches; leg-flip twins once) is continued by the ANM
+along the straight segment of G to the neighbour line at its height, a fold on
+the way means no link from that state, and each arrival is identified with the
+one curve of the neighbour line within reach of it (a continuous motion of the
+mechanism joins the two curves); every curve reached is linked. So the links do
+not depend on which states of a curve the random seeding happened to give (the
+designs alpha and 2 pi - alpha, the same mechanism up to an isometry of the
+joints, get the same parts). Both are computed on the fundamental domain.
 """
 
 from __future__ import annotations

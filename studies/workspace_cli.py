@@ -26,7 +26,8 @@ separate from the upper one in both senses, bisection of every transition, and
 writes ``DIR/scan.json``, ``DIR/scan.csv``, ``DIR/scan.png`` (volume against the
 parameter with error bars, the ranges shaded; for alpha the seed paper's
 ``[pi/3, 4 pi/3]`` drawn) and ``DIR/transition_<sense>_<k>.png`` (sections
-``(rho, z)`` at both ends of each transition's bracket).
+``(rho, z)`` at both ends of each transition's bracket; with ``--no-bisect``, at the
+two scan values either side of each change of the predicate).
 
 Exit codes: 0 success, 1 the computation failed, 2 bad input.
 """
@@ -502,6 +503,17 @@ def _scan_volume_figure(sc, f):
     plt.close(fig)
 
 
+def _transitions(sc, s):
+    """The transitions of sense ``s`` to draw: the bisected ones or, in a scan without
+    bisection (``--no-bisect``), every pair of consecutive scan values where the predicate
+    differs (``{"bracket", "inside", "points"}`` as in ``sc.bisection``)."""
+    if sc.bisection[s]:
+        return sc.bisection[s]
+    pts = list(sc.points)
+    return [{"bracket": [a.value, b.value], "inside": "a" if a.exists[s] else "b", "points": []}
+            for a, b in zip(pts[:-1], pts[1:]) if a.exists[s] != b.exists[s]]
+
+
 def _scan_figures(sc, mech_of, out):
     import matplotlib
 
@@ -517,7 +529,7 @@ def _scan_figures(sc, mech_of, out):
     _scan_volume_figure(sc, f)
     files = [f]
     for s in SENSES:
-        for k, t in enumerate(sc.bisection[s]):
+        for k, t in enumerate(_transitions(sc, s)):
             lo, hi = t["bracket"]
             by_v = {p.value: p for p in list(sc.points) + list(t["points"])}
             ends = [by_v.get(lo), by_v.get(hi)]

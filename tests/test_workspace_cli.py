@@ -68,3 +68,18 @@ def test_coarse_scan_writes_everything(tmp_path, capsys):
     rows = (out / "scan.csv").read_text().splitlines()
     assert len(rows) >= 4
     assert (out / "scan.png").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_a_scan_without_bisection_draws_the_sections_either_side_of_a_change(tmp_path):
+    # on this grid the separate part (both senses) exists at 30.74 deg and not at 32.74 deg
+    # (docs/workspace_scan.md, grid convergence): one change, drawn from the two scan values
+    out = tmp_path / "scan"
+    rc = main(["workspace", "three-us", "--param", "R=10", "--scan", "alpha=30.74deg:32.74deg:2",
+               "--no-bisect", "--grid", "30deg", "--n-rho", "8", "--rho-tol-relative", "0.015",
+               "--out", str(out), "-q"])
+    assert rc == 0
+    d = json.loads((out / "scan.json").read_text())
+    assert d["exists"]["G"] == [True, False]
+    for s in ("G", "assembly"):
+        assert (out / f"transition_{s}_0.png").stat().st_size > 0
