@@ -89,13 +89,15 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import os
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..continuation import Termination, continue_branch, explore, solve
+from ..continuation.branch import _poly_roots_in
 from ..errors import FlexkinError, InputError, NumericalError
 from ..models.paths import Path, vertical
 
@@ -375,6 +377,16 @@ class Workspace:
     seconds : float
     empty : bool
         True when no line holds a reachable point (the volume is then 0 and flagged).
+    timings : dict
+        Where the time went: ``"setup"``, ``"axis"`` (the axis line), ``"pool"`` (the
+        columns and cross links, on the pool if ``workers > 1``: its start-up
+        ``"pool_start"`` included), ``"parts"`` (parts in both senses, typical poses,
+        volumes), each ``{"wall": s, "cpu": s}`` (CPU: of this process); ``"columns"`` and ``"cross"`` (the jobs: one per azimuth,
+        one per pair of consecutive azimuths) each ``{"jobs": n, "busy": s, "cpu": s,
+        "span": s}`` (sum of the jobs' wall and CPU times, first start to last end); and
+        ``"workers"``; ``"jobs"``: ``(kind, start, end, cpu)`` of every job in the order
+        they finished (seconds from the first job's start). ``busy / (workers * pool
+        wall)`` is the pool's utilisation.
     """
 
     volume: float
@@ -392,6 +404,7 @@ class Workspace:
     seconds: float
     empty: bool
     options: WorkspaceOptions
+    timings: dict = field(default_factory=dict)
 
     @property
     def n_lines(self) -> int:
@@ -474,11 +487,14 @@ def multistart(mech, X, guesses, iterations: int = 50, tol: float = 1e-9, free=N
                 break
             idx = np.nonzero(act)[0]
             Ua, Xa, ra = U[idx], X[idx], r[idx]
-            J = np.empty((idx.size, r.shape[1], n))
-            for j in range(n):
-                Uc = Ua.astype(complex)
-                Uc[:, j] += 1j * h
-                J[:, :, j] = _batch_residual(mech, Uc, Xa, free).imag / h
+            # the n complex-step columns of the Jacobian in one residual call: the
+            # guesses perturbed in each unknown in turn, stacked (n * m, n); the same
+            # values as n separate calls, at the per-call cost of one
+            Uc = np.repeat(Ua[None, :, :].astype(complex), n, axis=0)
+            Uc[np.arange(n), :, np.arange(n)] += 1j * h
+            rc = _batch_residual(mech, Uc.reshape(n * idx.size, n),
+                                 np.tile(Xa, (n, 1)), free).imag / h
+            J = rc.reshape(n, idx.size, r.shape[1]).transpose(1, 2, 0)
             JtJ = np.einsum("nki,nkj->nij", J, J)
             g = np.einsum("nki,nk->ni", J, ra)
             d = -np.linalg.solve(JtJ + mu[idx, None, None] * eye, g[..., None])[..., 0]
@@ -571,6 +587,102 @@ def _wrap(d):
     return (d + math.pi) % _TWO_PI - math.pi
 
 
+class _ProblemBank:
+    """Continuation problems of a mechanism on families of paths, each family traced once.
+
+    A family maps a tuple of constants ``c`` to a path (:func:`_vertical_family`,
+    :func:`_segment_family`). Its residual is traced twice, with two sets of marker
+    constants; if the two tapes have the same nodes and differ exactly at one plain
+    constant per marker, the tape of a member is that template with the markers'
+    entries of the constant array replaced by ``c`` (``Problem(..., _tape=...)``): the
+    nodes of a fresh trace, without running the Python trace again (a few milliseconds
+    per problem, thousands of problems per workspace). Otherwise (a trace that folds a
+    constant into others, a model that overrides ``problem``) every member is traced
+    afresh. ``tests/test_workspace_parallel.py`` checks patched problems against fresh
+    traces.
+    """
+
+    _MARKERS = (0.7390851332151607, 1.3247179572447460, 0.5671432904097838,
+                1.6180339887498949, 0.4142135623730950, 1.2020569031595942)
+
+    def __init__(self, mech):
+        from ..models.base import Mechanism
+
+        self.mech = mech
+        self.templates = {}
+        self.enabled = type(mech).problem is Mechanism.problem
+
+    def _template(self, family, n_c):
+        from ..continuation.tape import Tape
+
+        ma = self._MARKERS[:n_c]
+        mb = tuple(2.0 * v + 0.123 for v in ma)
+        ta = self.mech.problem(family(ma)).tape
+        tb = self.mech.problem(family(mb)).tape
+        if not (isinstance(ta, Tape) and isinstance(tb, Tape) and ta.n_nodes == tb.n_nodes
+                and all(np.array_equal(x, y) for x, y in zip(ta.args()[:4], tb.args()[:4]))
+                and np.array_equal(ta.out, tb.out)):
+            return ta, None
+        # each marker must be one plain constant, or its negative (``t - x`` is traced
+        # as the constant -x; a negation is exact)
+        diff = sorted(int(d) for d in np.nonzero(ta.pc != tb.pc)[0])
+        where, sign = [], []
+        for va, vb in zip(ma, mb):
+            w = np.nonzero(np.abs(ta.pc) == va)[0]
+            if len(w) != 1:
+                return ta, None
+            sg = 1.0 if ta.pc[w[0]] == va else -1.0
+            if tb.pc[w[0]] != sg * vb:
+                return ta, None
+            where.append(int(w[0]))
+            sign.append(sg)
+        if sorted(where) != diff:
+            return ta, None
+        return ta, (np.array(where), np.array(sign))
+
+    def problem(self, kind, family, c, path=None):
+        """The problem of the path ``family(c)`` (``c``: a tuple of floats; ``path``: that
+        path, if made already); ``kind`` names the family."""
+        path = family(c) if path is None else path
+        if not self.enabled:
+            return self.mech.problem(path)
+        tpl = self.templates.get(kind)
+        if tpl is None:
+            tpl = self.templates[kind] = self._template(family, len(c))
+        ta, where = tpl
+        if where is None:
+            return self.mech.problem(path)
+        pc = ta.pc.copy()
+        pc[where[0]] = where[1] * np.asarray(c, float)
+        return _patched_problem(self.mech, path, dataclasses.replace(ta, pc=pc))
+
+
+def _patched_problem(mech, path, tape):
+    """What ``models.Mechanism.problem(path)`` returns, with a ready tape."""
+    from ..continuation import Problem
+    from ..models.base import _PathResidual
+
+    residual = _PathResidual(mech, path)
+    periods = list(mech.joint_periods()) + [path.lam_period]
+    return Problem(residual, mech.n, lam_name=path.lam_name, state_names=mech.joint_names,
+                   params={**mech.params, **path.params}, name=residual.__name__,
+                   periods=periods, _tape=tape)
+
+
+def _vertical_family(c):
+    """:func:`models.vertical` through the point ``(x, y) = c``."""
+    path = vertical(1.0, 0.0)
+    return dataclasses.replace(path, func=type(path.func)(*c))
+
+
+def _segment_family(c):
+    """The straight path of G ``(x0 + dx s, y0 + dy s, z)``, ``c = (x0, dx, y0, dy, z)``,
+    ``s`` in [0, 1] (see :func:`_segment`)."""
+    x0, dx, y0, dy, z = c
+    return Path.from_function(lambda s: (x0 + dx * s, y0 + dy * s, z + 0.0 * s),
+                              name="segment", lam_name="s")
+
+
 class _LineSolver:
     """Computes lines of one mechanism; holds what they share."""
 
@@ -584,6 +696,25 @@ class _LineSolver:
         # states with the same output point, declared by the model (the 3-US: leg flips)
         self.twins = getattr(mech, "same_output_states", None) if opts.twins else None
         self.mirror = getattr(mech, "mirror_z", None) if z_mirror and opts.twins else None
+        self.bank = _ProblemBank(mech)
+
+    def vertical_problem(self, rho, phi):
+        """``mech.problem(vertical(rho, phi))``, from the traced template."""
+        path = vertical(rho, phi)
+        return self.bank.problem("vertical", _vertical_family, (path.func.x, path.func.y),
+                                 path)
+
+    def prime(self):
+        """Trace the templates of :meth:`vertical_problem` and :meth:`segment_problem`
+        (before the solver is shipped to worker processes)."""
+        self.vertical_problem(1.0, 0.0)
+        self.bank.problem("segment", _segment_family, (1.0, 0.5, 0.0, 0.5, 1.0))
+
+    def segment_problem(self, a, b, z):
+        """``mech.problem(_segment(a, b, z))``, from the traced template."""
+        x0, y0 = a.rho * math.cos(a.phi), a.rho * math.sin(a.phi)
+        dx, dy = b.rho * math.cos(b.phi) - x0, b.rho * math.sin(b.phi) - y0
+        return self.bank.problem("segment", _segment_family, (x0, dx, y0, dy, float(z)))
 
     def _same(self, u, v) -> bool:
         d = np.asarray(u, float) - np.asarray(v, float)
@@ -681,17 +812,22 @@ class _LineSolver:
         fix_out = [[] for _ in specs]
         if free_X:
             X = np.concatenate(free_X)
-            U, ok, Xf = multistart(self.mech, X, np.concatenate(free_G),
-                                   iterations=o.lm_iterations, free=2)
+            U, ok, zf = self._multistart(X, np.concatenate(free_G), True)
             for i in np.nonzero(ok)[0]:
-                free_out[free_of[i]].append((float(Xf[i, 2]), U[i]))
+                free_out[free_of[i]].append((float(zf[i]), U[i]))
         if fix_X:
             X = np.concatenate(fix_X)
-            U, ok, _ = multistart(self.mech, X, np.concatenate(fix_G),
-                                  iterations=o.lm_iterations)
+            U, ok, _ = self._multistart(X, np.concatenate(fix_G), False)
             for i in np.nonzero(ok)[0]:
                 fix_out[fix_of[i]].append((float(X[i, 2]), U[i]))
         return [a + b for a, b in zip(free_out, fix_out)]
+
+    def _multistart(self, X, G, free):
+        """:func:`multistart` of the guesses ``G`` at the points ``X`` (``z`` free if
+        ``free``). Returns ``(U, ok, z)``."""
+        U, ok, Xf = multistart(self.mech, X, G, iterations=self.opts.lm_iterations,
+                               free=2 if free else None)
+        return U, ok, Xf[:, 2]
 
     def line(self, phi, rho, neighbour_probes=(), depth=0, keep_samples=False,
              seeds=None) -> Line:
@@ -700,7 +836,7 @@ class _LineSolver:
         landings). ``seeds``: the line's :meth:`seeds`, ``{continued: [...]}``, when
         computed beforehand (:meth:`seeds_many`)."""
         t0 = time.perf_counter()
-        problem = self.mech.problem(vertical(rho, phi))
+        problem = self.vertical_problem(rho, phi)
         diagrams, failures, links = [], [], []
         candidates = [(p[0], p[1], p[2] if len(p) > 2 else None) for p in neighbour_probes]
         continued = bool(candidates)
@@ -710,6 +846,11 @@ class _LineSolver:
         candidates += [(z, u, False) for z, u in own]
         seen, samples, sides = [], [], []
         for z, u, tag in candidates:
+            # an own seed is a multi-start solution (residual <= 1e-9): one already on a
+            # found curve (within 0.025) is skipped before its Newton polish, which moves
+            # it by about the residual
+            if tag is False and samples and self._known(samples, sides, z, u) is not None:
+                continue
             try:
                 u = solve(problem, z, u, tol=1e-11, maxiter=20 if tag is False else 12)
             except NumericalError:
@@ -771,9 +912,9 @@ class _LineSolver:
             if lo <= hi else []
         for z in zs:
             for b in dg.branches:
-                us = b.branch.at_lam(float(z))
-                if len(us):
-                    probes.append((float(z), np.array(us[0])))
+                u = _first_at_lam(b.branch, float(z))
+                if u is not None:
+                    probes.append((float(z), u))
                     break
         return Component(z_lo=float(lo), z_hi=float(hi), probes=probes,
                          n_branches=len(dg.branches))
@@ -792,6 +933,21 @@ class _LineSolver:
                     continue
             iv.append((lo, hi))
         return _merge(iv)
+
+
+def _first_at_lam(br, lam):
+    """``br.at_lam(lam)[0]`` (the first state of the branch at ``lam`` in pseudo-arc-length),
+    or None: the same root finding on the segments in order, stopping at the first
+    segment with a root instead of finding every root of the branch."""
+    for seg in br.segments:
+        p = seg.coeffs[:, -1].copy()
+        p[0] -= lam
+        a = _poly_roots_in(p, seg.a_max)
+        if len(a):
+            U = np.atleast_2d(br(np.asarray([seg.s0 + a[0]])))
+            U[:, -1] = lam
+            return np.array(U[0, :-1])
+    return None
 
 
 def _setup(mech, opts, domain):
@@ -868,18 +1024,25 @@ def _column(args):
     solver, phi, rhos, axis = args
     lines = []
     prev = None
-    # the multi-start seeds of the whole uniform grid in one vectorised call, for a line
-    # continued from its neighbour and for one that is not (its neighbour is empty)
+    # the multi-start seeds of the whole uniform grid in one vectorised call for lines
+    # continued from their neighbour; those of a line that is not (its neighbour has no
+    # curve: beyond the boundary) only when the first such line comes, then in one call
+    # for it and every later line of the grid (each line's seeds are those of its own
+    # call: its own random stream, each guess driven independently)
     todo = [float(r) for r in rhos if not (r == 0.0 and axis is not None)]
-    both = solver.seeds_many([(phi, r, c) for r in todo for c in (False, True)])
-    pre = {r: {False: both[2 * k], True: both[2 * k + 1]} for k, r in enumerate(todo)}
+    pre = {r: {True: sd} for r, sd in zip(todo, solver.seeds_many([(phi, r, True)
+                                                                  for r in todo]))}
     for rho in rhos:
         if rho == 0.0 and axis is not None:  # the axis is one line for every azimuth
             prev = dataclasses.replace(axis, phi=float(phi), links=list(axis.links))
             lines.append(prev)
             continue
-        prev = solver.line(phi, rho, _probes(prev) if prev is not None else [],
-                           keep_samples=True, seeds=pre[float(rho)])
+        probes = _probes(prev) if prev is not None else []
+        if not probes and False not in pre[float(rho)]:
+            later = [r for r in todo if r >= rho]
+            for r, sd in zip(later, solver.seeds_many([(phi, r, False) for r in later])):
+                pre[r][False] = sd
+        prev = solver.line(phi, rho, probes, keep_samples=True, seeds=pre[float(rho)])
         lines.append(prev)
     tol = solver.opts.rho_tol
     depth = 1
@@ -974,8 +1137,7 @@ def _segment(a, b, z):
     """The straight path of G from line ``a`` to line ``b`` at height ``z``, ``s`` in [0, 1]."""
     x0, y0 = a.rho * math.cos(a.phi), a.rho * math.sin(a.phi)
     dx, dy = b.rho * math.cos(b.phi) - x0, b.rho * math.sin(b.phi) - y0
-    return Path.from_function(lambda s: (x0 + dx * s, y0 + dy * s, z + 0.0 * s),
-                              name="segment", lam_name="s")
+    return _segment_family((x0, dx, y0, dy, z))
 
 
 def _identify(solver, b, z, v):
@@ -1044,7 +1206,7 @@ def _link_pair(solver, a, b):
         for k in order:
             z, u = c.probes[k]
             try:
-                br = continue_branch(solver.mech.problem(_segment(a, b, z)), u, 0.0, 1,
+                br = continue_branch(solver.segment_problem(a, b, z), u, 0.0, 1,
                                      lam_range=(-0.05, 1.0), max_steps=200,
                                      callback=_no_fold)
             except FlexkinError:
@@ -1052,7 +1214,7 @@ def _link_pair(solver, a, b):
             if br.termination != Termination.LAM_RANGE or abs(float(br.end[-1]) - 1.0) > 1e-9:
                 continue
             if problem_b is None:
-                problem_b = solver.mech.problem(vertical(b.rho, b.phi))
+                problem_b = solver.vertical_problem(b.rho, b.phi)
             try:
                 v = solve(problem_b, z, br.end[:-1], tol=1e-11, maxiter=8)
             except NumericalError:
@@ -1272,7 +1434,7 @@ def workspace(mech, options: WorkspaceOptions | None = None, *, domain=None,
     opts = options if options is not None else WorkspaceOptions()
     if not isinstance(opts, WorkspaceOptions):
         raise InputError(f"`options` must be a WorkspaceOptions, got {type(opts).__name__}")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     phi_range, z_mirror, mult, z_top, window = _setup(mech, opts, domain)
     rb = mech.lam_bounds(_radial_probe())
     rho_bound = float(rb[1]) if rb is not None else 2.0 * z_top
@@ -1285,40 +1447,26 @@ def workspace(mech, options: WorkspaceOptions | None = None, *, domain=None,
     phis = np.linspace(phi_range[0], phi_range[1], n_phi + 1)
     rhos = np.linspace(0.0, rho_bound, opts.n_rho + 1)
     solver = _LineSolver(mech, opts, z_mirror, z_top, window)
+    timings = {"workers": opts.workers,
+               "setup": {"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0}}
+    t1, c1 = time.perf_counter(), time.process_time()
     axis = solver.line(float(phis[0]), 0.0, keep_samples=True)
-    columns = []
-    planned = [0]
-    ex = ProcessPoolExecutor(max_workers=opts.workers) if opts.workers > 1 else None
-
-    def run(new_phis, level):
-        jobs = [(solver, float(phi), rhos, axis) for phi in new_phis]
-        planned[0] += len(jobs)
-        cols = ex.map(_column, jobs) if ex is not None else map(_column, jobs)
-        for col in cols:
-            for ln in col:
-                ln.phi_depth = level
-            columns.append(col)
-            if callback is not None:
-                done = sum(len(c) for c in columns)
-                callback(done, int(round(done * planned[0] / len(columns))))
-
-    try:
-        run(phis, 0)
-        # bisection in phi: a new azimuth between neighbours that differ in structure
-        for level in range(1, opts.phi_levels + 1):
-            columns.sort(key=lambda c: c[0].phi)
-            new = [0.5 * (ca[0].phi + cb[0].phi) for ca, cb in zip(columns[:-1], columns[1:])
-                   if _columns_differ(ca, cb)]
-            if not new:
-                break
-            run(new, level)
-        columns.sort(key=lambda c: c[0].phi)
-        jobs = [(solver, ca, cb) for ca, cb in zip(columns[:-1], columns[1:])]
-        cross = [x for lk in (ex.map(_cross_task, jobs) if ex is not None
-                              else map(_cross_task, jobs)) for x in lk]
-    finally:
-        if ex is not None:
-            ex.shutdown()
+    solver.prime()
+    timings["axis"] = {"wall": time.perf_counter() - t1, "cpu": time.process_time() - c1}
+    t1, c1 = time.perf_counter(), time.process_time()
+    with _Runner(solver, opts.workers) as runner:
+        columns, cross, stats = _azimuths(runner, solver, opts, phis, rhos, axis, callback)
+        timings["pool_start"] = {"wall": runner.start_seconds}
+    timings["pool"] = {"wall": time.perf_counter() - t1, "cpu": time.process_time() - c1}
+    for kind in ("columns", "cross"):
+        spans = [sp for k, sp in stats if k == kind]
+        timings[kind] = {"jobs": len(spans), "busy": sum(e - b for b, e, _ in spans),
+                         "cpu": sum(c for _, _, c in spans),
+                         "span": (max(e for _, e, _ in spans) - min(b for b, _, _ in spans))
+                         if spans else 0.0}
+    t_first = min((sp[0] for _, sp in stats), default=0.0)
+    timings["jobs"] = [(k, b - t_first, e - t_first, c) for k, (b, e, c) in stats]
+    t1, c1 = time.perf_counter(), time.process_time()
     for col in columns:
         for ln in col:
             for c in ln.components:
@@ -1355,12 +1503,149 @@ def workspace(mech, options: WorkspaceOptions | None = None, *, domain=None,
         after = [ln.rho for ln in col if ln.rho > far.rho]
         rbr = (far.rho, min(after) if after else math.inf)
     parts = [] if empty else _parts(solver, columns, phis, mult, (zat, zmax), cross)
+    timings["parts"] = {"wall": time.perf_counter() - t1, "cpu": time.process_time() - c1}
     ws = Workspace(volume=V, volume_error=abs(V - Vc), volume_coarse=Vc, z_max=zmax,
                    z_max_at=zat, rho_max=rmax, rho_max_at=rat, rho_max_bracket=rbr,
                    lines=lines, phis=phis, parts=parts, multiplicity=mult,
-                   seconds=0.0, empty=empty, options=opts)
+                   seconds=0.0, empty=empty, options=opts, timings=timings)
     ws.seconds = time.perf_counter() - t0
     return ws
+
+
+# --- the azimuths on a process pool -----------------------------------------------------
+_WORKER_SOLVER = None
+
+
+def _init_worker(solver):
+    """Pool initializer: the line solver (mechanism, options, traced templates) is
+    shipped once per worker process, not with every job."""
+    global _WORKER_SOLVER
+    _WORKER_SOLVER = solver
+
+
+def _run_job(solver, task):
+    """``task = (kind, args)``: ``("column", (phi, rhos, axis))`` (:func:`_column`) or
+    ``("cross", (ca, cb))`` (:func:`_cross_task`). Returns ``(result, (start, end,
+    cpu))``: wall clock (``time.time()``, comparable between processes) and CPU seconds."""
+    kind, args = task
+    t0, c0 = time.time(), time.process_time()
+    out = (_column if kind == "column" else _cross_task)((solver,) + tuple(args))
+    return out, (t0, time.time(), time.process_time() - c0)
+
+
+def _pool_job(task):
+    return _run_job(_WORKER_SOLVER, task)
+
+
+class _Runner:
+    """Runs jobs in this process (``workers = 1``, at submission) or on a process pool
+    whose workers hold the solver (:func:`_init_worker`); ``wait(handles)`` returns
+    ``[(handle, result, span), ...]`` of the jobs finished among ``handles``."""
+
+    def __init__(self, solver, workers):
+        self.solver = solver
+        self.workers = workers
+        self.ex = None
+        self.done = {}
+        self.n = 0
+        self.start_seconds = 0.0
+
+    def __enter__(self):
+        if self.workers > 1:
+            t = time.perf_counter()
+            self.ex = ProcessPoolExecutor(max_workers=self.workers, initializer=_init_worker,
+                                          initargs=(self.solver,))
+            self.start_seconds = time.perf_counter() - t
+        return self
+
+    def __exit__(self, *exc):
+        if self.ex is not None:
+            self.ex.shutdown(cancel_futures=exc[0] is not None)
+        return False
+
+    def submit(self, kind, args):
+        self.n += 1
+        if self.ex is None:
+            self.done[self.n] = _run_job(self.solver, (kind, args))
+            return self.n
+        t = time.perf_counter()
+        fut = self.ex.submit(_pool_job, (kind, args))
+        if self.n == 1:  # the first submission starts the worker processes
+            self.start_seconds += time.perf_counter() - t
+        self.done[self.n] = fut
+        return self.n
+
+    def wait(self, handles):
+        if self.ex is not None:
+            futs = {self.done[h]: h for h in handles}
+            finished, _ = wait(list(futs), return_when=FIRST_COMPLETED)
+            out = [(futs[f],) + tuple(f.result()) for f in finished]
+        else:
+            out = [(h,) + tuple(self.done[h]) for h in handles]
+        for h, *_ in out:
+            del self.done[h]
+        return sorted(out, key=lambda t: t[0])
+
+
+def _azimuths(runner, solver, opts, phis, rhos, axis, callback):
+    """Every azimuth's column (the uniform ones, then the phi bisection level by level)
+    and the assembly links between consecutive azimuths, as jobs of ``runner``.
+
+    A pair of consecutive azimuths is final when no azimuth can come between them (the
+    last phi level, or no bisection): its cross-link job is submitted as soon as both
+    columns are done, so the links overlap the remaining columns on a pool. The result
+    does not depend on the order in which jobs finish: columns are sorted by azimuth,
+    links concatenated in the order of the pairs.
+
+    Returns ``(columns, cross_links, stats)``, ``stats``: ``(kind, span)`` of every job
+    in the order they finished.
+    """
+    columns = {}
+    stats = []
+    cross_of = {}          # (phi_a, phi_b) -> handle or list of links
+    planned = []
+    level, new = 0, [float(p) for p in phis]
+
+    def submit_ready(final_phis):
+        for pa, pb in zip(final_phis[:-1], final_phis[1:]):
+            if (pa, pb) not in cross_of and pa in columns and pb in columns:
+                cross_of[(pa, pb)] = runner.submit("cross", (columns[pa], columns[pb]))
+
+    while True:
+        last = level == opts.phi_levels
+        pending = {runner.submit("column", (phi, rhos, axis)): phi for phi in new}
+        planned += new
+        final = sorted(planned) if last else None
+        while pending:
+            for h, col, span in runner.wait(list(pending)):
+                for ln in col:
+                    ln.phi_depth = level
+                columns[pending.pop(h)] = col
+                stats.append(("columns", span))
+                if callback is not None:
+                    done = sum(len(c) for c in columns.values())
+                    callback(done, int(round(done * len(planned) / len(columns))))
+                if last:
+                    submit_ready(final)
+        if last:
+            break
+        order = sorted(columns)
+        new = [0.5 * (a + b) for a, b in zip(order[:-1], order[1:])
+               if _columns_differ(columns[a], columns[b])]
+        if not new:
+            break
+        level += 1
+    order = sorted(columns)
+    submit_ready(order)
+    pairs = list(zip(order[:-1], order[1:]))
+    handles = {cross_of[p]: p for p in pairs}
+    links = {}
+    while handles:
+        for h, lk, span in runner.wait(list(handles)):
+            links[handles.pop(h)] = lk
+            stats.append(("cross", span))
+    cross = [x for p in pairs for x in links[p]]
+    return [columns[p] for p in order], cross, stats
 
 
 def _radial_probe():
