@@ -293,10 +293,13 @@ def main(argv=None):
     load1 = os.getloadavg()
     print(f"3-US R = 10, alpha = {a.alpha} deg; ratios against the first row")
     print(f"{'grid':<22s} {'lines':>6s} {'seconds':>8s} {'ratio':>6s} {'s/line':>7s} "
-          f"{'volume':>10s} {'error':>8s} {'rel.err':>8s}")
+          f"{'CPU s':>7s} {'CPU ms/line':>11s} {'volume':>10s} {'error':>8s} {'rel.err':>8s}")
     base = rows[0][2]
+    cpu_of = {label: cpu for label, _, _, cpu in runs}  # main process + workers
     for label, n, wall, per, V, err, rel in rows:
-        print(f"{label:<22s} {n:6d} {wall:8.1f} {wall / base:6.2f} {per:7.3f} {V:10.2f} "
+        c = cpu_of.get(label)
+        cs = f"{c:7.1f} {1e3 * c / n:11.1f}" if c is not None else f"{'-':>7s} {'-':>11s}"
+        print(f"{label:<22s} {n:6d} {wall:8.1f} {wall / base:6.2f} {per:7.3f} {cs} {V:10.2f} "
               f"{err:8.2f} {100 * rel:7.2f}%")
     if i_serial is not None:
         print(f"parallel efficiency at {grids[0]:g} deg: "

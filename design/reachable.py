@@ -89,7 +89,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import os
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -381,12 +380,13 @@ class Workspace:
         Where the time went: ``"setup"``, ``"axis"`` (the axis line), ``"pool"`` (the
         columns and cross links, on the pool if ``workers > 1``: its start-up
         ``"pool_start"`` included), ``"parts"`` (parts in both senses, typical poses,
-        volumes), each ``{"wall": s, "cpu": s}`` (CPU: of this process); ``"columns"`` and ``"cross"`` (the jobs: one per azimuth,
-        one per pair of consecutive azimuths) each ``{"jobs": n, "busy": s, "cpu": s,
-        "span": s}`` (sum of the jobs' wall and CPU times, first start to last end); and
-        ``"workers"``; ``"jobs"``: ``(kind, start, end, cpu)`` of every job in the order
-        they finished (seconds from the first job's start). ``busy / (workers * pool
-        wall)`` is the pool's utilisation.
+        volumes), each ``{"wall": s, "cpu": s}`` (CPU: of this process); ``"columns"``
+        and ``"cross"`` (the jobs: one per azimuth, one per pair of consecutive
+        azimuths), each ``{"jobs": n, "busy": s, "cpu": s, "span": s}`` (the sums of the
+        jobs' wall and CPU times, first start to last end); ``"workers"``; ``"jobs"``:
+        ``(kind, start, end, cpu)`` of every job in the order they finished (seconds
+        from the first job's start). ``busy / (workers * pool wall)`` is the pool's
+        utilisation.
     """
 
     volume: float
@@ -595,8 +595,9 @@ class _ProblemBank:
     constants; if the two tapes have the same nodes and differ exactly at one plain
     constant per marker, the tape of a member is that template with the markers'
     entries of the constant array replaced by ``c`` (``Problem(..., _tape=...)``): the
-    nodes of a fresh trace, without running the Python trace again (a few milliseconds
-    per problem, thousands of problems per workspace). Otherwise (a trace that folds a
+    nodes of a fresh trace, without running the Python trace again (0.13 instead of
+    0.52 ms per 3-US problem, for thousands of problems per workspace: every line and
+    every link attempt). Otherwise (a trace that folds a
     constant into others, a model that overrides ``problem``) every member is traced
     afresh. ``tests/test_workspace_parallel.py`` checks patched problems against fresh
     traces.
