@@ -74,7 +74,8 @@ from ._json import json_ready
 from ..errors import InputError, InputTypeError, NumericalError
 
 __all__ = ["PathChoice", "Settings", "Design", "MetricInfo", "METRICS", "DEFAULT_METRICS",
-           "DesignResult", "design_key", "evaluate_design", "model_source"]
+           "DesignResult", "design_key", "evaluate_design", "model_source", "workspace_values",
+           "LOWER_PART_MIN_LINES"]
 
 MAX_ORDER = 60  # as the command line
 
@@ -157,8 +158,22 @@ METRICS: dict[str, MetricInfo] = {
                                    "", per_row=False),
     "lower_volume": MetricInfo("volume of the G parts not holding the highest point "
                                "(upper == False), 0 if none", "length^3", per_row=False),
+    "lower_volume_share": MetricInfo("lower_volume / workspace_volume (0 on an empty "
+                                     "workspace)", "", per_row=False),
+    "lower_part_share": MetricInfo("volume of the largest G part not holding the highest "
+                                   "point over workspace_volume, 0 if that part crosses fewer "
+                                   "than LOWER_PART_MIN_LINES lines of the grid or the "
+                                   "workspace is empty: `flexkin workspace --scan`'s "
+                                   "separate-part fraction, so that lower_part_share >= 0.01 "
+                                   "is the scan's predicate at its defaults", "",
+                                   per_row=False),
 }
 """Every metric a design can be asked for, by name (see :class:`MetricInfo`)."""
+
+LOWER_PART_MIN_LINES = 2
+"""Fewest grid lines the largest lower part must cross to count in ``lower_part_share``
+(the ``min_lines`` default of :func:`design.reachable_scan.scan_workspace`: a part seen
+on a single line is below the grid's resolution)."""
 
 DEFAULT_METRICS: tuple = tuple(k for k, v in METRICS.items() if v.per_row)
 """The metrics of ``Design(metrics=())``: every per-row metric (the cheap ones)."""
@@ -1030,15 +1045,47 @@ def _rank(rows, criterion):
     return ranks
 
 
+def workspace_values(ws) -> dict:
+    """The workspace metrics of :data:`METRICS` (``per_row=False``) of one computed workspace.
+
+    Parameters
+    ----------
+    ws : design.reachable.Workspace
+        From :func:`design.reachable.workspace`.
+
+    Returns
+    -------
+    dict
+        ``workspace_volume``, ``workspace_volume_error``, ``z_max``, ``rho_max``,
+        ``n_parts_G``, ``n_parts_assembly``, ``lower_volume`` (all G parts but the upper
+        one), ``lower_volume_share`` (``lower_volume / workspace_volume``) and
+        ``lower_part_share``: the largest lower G part's volume over the total, as
+        :meth:`design.reachable_scan.ScanPoint.fraction` computes it, counted only if
+        that part crosses at least :data:`LOWER_PART_MIN_LINES` lines (else 0), so that
+        ``lower_part_share >= f`` holds exactly when the scan's existence predicate with
+        ``min_fraction = f`` and its default ``min_lines`` does. Both shares are 0 on an
+        empty workspace.
+    """
+    g = [p for p in ws.parts if p.sense == "G"]
+    others = [p for p in g if not p.upper]
+    volume = float(ws.volume)
+    lower = float(sum(p.volume for p in others))
+    big = max(others, key=lambda p: p.volume) if others else None
+    counted = (not ws.empty and volume > 0.0 and big is not None
+               and big.n_lines >= LOWER_PART_MIN_LINES)
+    return {
+        "workspace_volume": volume, "workspace_volume_error": float(ws.volume_error),
+        "z_max": float(ws.z_max), "rho_max": float(ws.rho_max), "n_parts_G": len(g),
+        "n_parts_assembly": sum(1 for p in ws.parts if p.sense == "assembly"),
+        "lower_volume": lower,
+        "lower_volume_share": lower / volume if not ws.empty and volume > 0.0 else 0.0,
+        "lower_part_share": float(big.volume) / volume if counted else 0.0}
+
+
 def _workspace_metrics(mech, settings):
     from .reachable import workspace
     ws = workspace(mech, settings.workspace_options())
-    g = [p for p in ws.parts if p.sense == "G"]
-    values = {
-        "workspace_volume": float(ws.volume), "workspace_volume_error": float(ws.volume_error),
-        "z_max": float(ws.z_max), "rho_max": float(ws.rho_max), "n_parts_G": len(g),
-        "n_parts_assembly": sum(1 for p in ws.parts if p.sense == "assembly"),
-        "lower_volume": float(sum(p.volume for p in g if not p.upper))}
+    values = workspace_values(ws)
     summary = ws.to_dict()
     summary.pop("seconds", None)  # not deterministic
     return values, summary

@@ -325,16 +325,16 @@ def test_workspace_metrics_reduction_and_only_on_request(monkeypatch):
 
     import flexkin.design.reachable as reachable
 
-    parts = [SimpleNamespace(sense="G", volume=10.0, upper=True),
-             SimpleNamespace(sense="G", volume=1.5, upper=False),
-             SimpleNamespace(sense="G", volume=0.25, upper=False),
-             SimpleNamespace(sense="assembly", volume=11.75, upper=True)]
+    parts = [SimpleNamespace(sense="G", volume=10.0, upper=True, n_lines=9),
+             SimpleNamespace(sense="G", volume=1.5, upper=False, n_lines=3),
+             SimpleNamespace(sense="G", volume=0.25, upper=False, n_lines=1),
+             SimpleNamespace(sense="assembly", volume=11.75, upper=True, n_lines=9)]
     calls = []
 
     def fake(mech, options=None, **kw):
         calls.append(options)
         return SimpleNamespace(volume=11.75, volume_error=0.5, z_max=7.0, rho_max=3.0,
-                               parts=parts, to_dict=lambda: {"volume": 11.75, "seconds": 1.0})
+                               empty=False, parts=parts, to_dict=lambda: {"volume": 11.75, "seconds": 1.0})
 
     monkeypatch.setattr(reachable, "workspace", fake)
     s = Settings(workspace_grid=math.radians(30), workspace_n_rho=4, workspace_rho_tol=0.5)
