@@ -26,11 +26,29 @@ user runs it. Two modes:
   mode), runs alternating, and the table gives the ratio of the medians (this
   tree / REF).
 
+* ``--study``: the README's main job of today, the bundled default study::
+
+      flexkin study --out DIR
+
+  warm (numba's cache filled by one discarded run of each variant), every run in a
+  fresh process and a fresh ``DIR`` (nothing from the store). Variants, run
+  interleaved: ``default`` (this tree's default backend, ``auto``), ``--workers 2``
+  (a local cluster of 2 workers whatever the size: the default before ``auto``), and
+  with ``--baseline REF`` the tree of REF with its own default. The table splits
+  each run's wall time with what the command records in ``run.json``
+  (``timings_s``, ``phases_s``; a tree that records less gets ``-``): interpreter
+  start and imports, loading the study (the evaluator's imports), kernels, cluster
+  start, the evaluations, the store, tables, figures, report, cluster shutdown;
+  and gives wall / evaluation, the evaluation being the sum of the evaluations' own
+  wall times (``evaluation_seconds``: the *exploration* of issue 6's "the whole warm
+  main job, figures included, in at most 2x its exploration time").
+
 Times on a shared machine vary by 2x or more between runs: quote the ratios of
 one run. Run from the repository root::
 
     python bench/bench_cli.py [--baseline REF] [--repeats N]
     python bench/bench_cli.py --cold [--baseline REF] [--repeats N]
+    python bench/bench_cli.py --study [--baseline REF] [--repeats N]
 
 Nothing here asserts on time.
 """
@@ -137,6 +155,95 @@ def _extract(ref: str, dest: Path) -> str:
                              capture_output=True).stdout
     subprocess.run(["tar", "-x", "-C", str(dest / "flexkin")], input=archive, check=True)
     return str(dest)
+
+
+STUDY_JOB = ["study"]
+
+
+def run_study_job(out: Path, extra=(), *, root: str = "") -> dict:
+    """Run ``flexkin study --out DIR`` once in a fresh process; its wall time and
+    ``run.json``."""
+    import shutil
+
+    if out.exists():
+        shutil.rmtree(out)
+    argv = [*STUDY_JOB, *extra, "--out", str(out), "--quiet"]
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-c", RUNNER, root, *argv], capture_output=True,
+                          text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise SystemExit(f"the study main job failed (exit {proc.returncode}):\n{proc.stderr}")
+    run = json.loads((out / "run.json").read_text(encoding="utf-8"))
+    return {"wall": wall, "run": run}
+
+
+STUDY_COLS = ["start+imports", "load", "kernels", "cluster start", "evaluate", "store",
+              "tables", "figures", "report", "shutdown", "wall", "evaluations"]
+
+
+def _study_row(r: dict) -> dict:
+    run = r["run"]
+    t = run.get("timings_s") or {}
+    ph = run.get("phases_s") or {}
+    nan = float("nan")
+    store = run.get("store_seconds", nan)
+    return {
+        "start+imports": r["wall"] - t["total"] if "total" in t else nan,
+        "load": t.get("load", nan), "kernels": ph.get("kernels", nan),
+        "cluster start": run.get("startup_seconds") or 0.0,
+        "evaluate": ph.get("evaluate", nan) - store if ph else nan, "store": store,
+        "tables": t.get("tables", nan), "figures": t.get("figures", nan),
+        "report": t.get("report", nan), "shutdown": run.get("shutdown_seconds") or 0.0,
+        "wall": r["wall"], "evaluations": run["evaluation_seconds"],
+        "backend": run["backend"]}
+
+
+def warm_study(repeats: int, baseline: str | None) -> None:
+    variants = {"default": ((), ""), "--workers 2": (("--workers", "2"), "")}
+    with tempfile.TemporaryDirectory(prefix="bench_cli_study_") as tmp:
+        tmp = Path(tmp)
+        if baseline:
+            variants[f"baseline {baseline}"] = ((), _extract(baseline, tmp / "baseline"))
+        for extra, root in variants.values():   # numba's cache (and the OS file cache)
+            run_study_job(tmp / "out", extra, root=root)
+        rows = {name: [] for name in variants}
+        loads = [os.getloadavg()[0]]
+        for i in range(repeats):
+            names = list(variants)
+            names = names[i % len(names):] + names[:i % len(names)]
+            for name in names:
+                extra, root = variants[name]
+                rows[name].append(_study_row(run_study_job(tmp / "out", extra, root=root)))
+            loads.append(os.getloadavg()[0])
+    print(f"warm study main job: flexkin study --out DIR (the bundled default study), "
+          f"{repeats} runs per variant, interleaved; 1-minute load average before and after "
+          f"each round: {', '.join(f'{x:.1f}' for x in loads)}")
+    print("| variant | backend | " + " | ".join(f"{c} (s)" for c in STUDY_COLS)
+          + " | wall / evaluations |")
+    print("|---|---|" + "---:|" * (len(STUDY_COLS) + 1))
+
+    def cell(v):
+        return "-" if v != v else f"{v:.2f}"
+
+    med = {}
+    for name, rs in rows.items():
+        m = {c: statistics.median(r[c] for r in rs) for c in STUDY_COLS}
+        m["ratio"] = statistics.median(r["wall"] / r["evaluations"] for r in rs)
+        med[name] = m
+        print(f"| {name} (median) | {rs[0]['backend']} | "
+              + " | ".join(cell(m[c]) for c in STUDY_COLS) + f" | {m['ratio']:.2f} |")
+    print("start+imports: interpreter start and the command line's imports (wall minus the "
+          "command's own total); load: the study file and the evaluator's imports; evaluate: "
+          "the evaluation phase's wall time without the store writes; evaluations: the sum "
+          "of the evaluations' own wall times (the exploration).")
+    ref = "--workers 2"
+    for name in med:
+        if name != ref:
+            print(f"{name}: wall {med[name]['wall']:.2f} s against {med[ref]['wall']:.2f} s "
+                  f"with {ref} ({med[ref]['wall'] / med[name]['wall']:.2f}x faster); "
+                  f"wall / evaluations {med[name]['ratio']:.2f} against "
+                  f"{med[ref]['ratio']:.2f}")
 
 
 def warm(repeats: int, baseline: str | None) -> None:
@@ -250,11 +357,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=5, help="runs per tree (default: 5)")
     ap.add_argument("--cold", action="store_true", help="measure the cold compile instead")
+    ap.add_argument("--study", action="store_true",
+                    help="measure the warm study main job (flexkin study --out DIR) instead")
     ap.add_argument("--baseline", metavar="REF",
                     help="also run the tree of git commit REF (interleaved)")
     args = ap.parse_args()
     if args.cold:
         cold(args.repeats, args.baseline)
+    elif args.study:
+        warm_study(args.repeats, args.baseline)
     else:
         warm(args.repeats, args.baseline)
 

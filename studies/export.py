@@ -35,6 +35,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import time
 from pathlib import Path as FsPath
 
 from ..errors import InputError
@@ -273,6 +274,10 @@ def _plotted(df, c) -> bool:
     return len(v) > 0 and v.nunique() > 1
 
 
+_MARGINS = {"left": 0.11, "bottom": 0.12, "top": 0.92}
+"""The study figures' fixed margins (figure fractions; the right one depends on the legend)."""
+
+
 def _figures(t: StudyTables, out: FsPath) -> list:
     import matplotlib
 
@@ -319,11 +324,15 @@ def _figures(t: StudyTables, out: FsPath) -> list:
             ax.set_title(f"{m} against {f}" + ("" if per_design else
                                                  " per actuation choice"), fontsize=10)
             ax.grid(True, lw=0.4, alpha=0.5)
-            if ax.get_legend_handles_labels()[0]:
+            legend = bool(ax.get_legend_handles_labels()[0])
+            if legend:
                 ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5),
                           frameon=False)
+            # fixed margins, the legend in the right one: one drawing per figure (a
+            # "tight" bounding box draws every figure twice)
+            fig.subplots_adjust(**_MARGINS, right=0.74 if legend else 0.97)
             file = out / f"fig_{_slug(m)}_vs_{_slug(f)}.png"
-            fig.savefig(file, dpi=110, bbox_inches="tight")
+            fig.savefig(file, dpi=110)
             plt.close(fig)
             files.append(file)
     files += _volume_figures(t, done, factors, angles, out, plt)
@@ -336,7 +345,8 @@ def _figures(t: StudyTables, out: FsPath) -> list:
 def _volume_figures(t, done, factors, angles, out, plt) -> list:
     """The workspace volumes (metrics named ``*volume*``) against each factor, the
     part named ``*lower*`` shaded where it is non-zero."""
-    vols = [m for m in t.metrics if "volume" in m and "error" not in m and _numeric(done, m)]
+    vols = [m for m in t.metrics if "volume" in m and "error" not in m and "share" not in m
+            and _numeric(done, m)]
     if not vols:
         return []
     files = []
@@ -359,8 +369,9 @@ def _volume_figures(t, done, factors, angles, out, plt) -> list:
         ax.set_title(f"workspace volumes against {f}", fontsize=10)
         ax.grid(True, lw=0.4, alpha=0.5)
         ax.legend(fontsize=8, frameon=False)
+        fig.subplots_adjust(**_MARGINS, right=0.97)
         file = out / f"fig_volumes_vs_{_slug(f)}.png"
-        fig.savefig(file, dpi=110, bbox_inches="tight")
+        fig.savefig(file, dpi=110)
         plt.close(fig)
         files.append(file)
     return files
@@ -413,8 +424,9 @@ def _history_figure(run, hist, out, plt, optimise=None) -> FsPath:
     ax.set_title(f"optimisation history: {run}", fontsize=10)
     ax.grid(True, lw=0.4, alpha=0.5)
     ax.legend(fontsize=8, frameon=False)
+    fig.subplots_adjust(**_MARGINS, right=0.97)
     file = out / f"fig_history_{_slug(run)}.png"
-    fig.savefig(file, dpi=110, bbox_inches="tight")
+    fig.savefig(file, dpi=110)
     plt.close(fig)
     return file
 
@@ -463,7 +475,7 @@ def _history_frame(hist):
     return pd.DataFrame(rows)
 
 
-def export(out, *, figures: bool = True) -> list[FsPath]:
+def export(out, *, figures: bool = True, timings: dict | None = None) -> list[FsPath]:
     """Write the tables, figures and ``report.md`` of the study in ``out`` from its store.
 
     Parameters
@@ -472,6 +484,9 @@ def export(out, *, figures: bool = True) -> list[FsPath]:
         The study directory (holding ``store.sqlite``).
     figures : bool, default True
         Write the PNG figures (and reference them in the report).
+    timings : dict, optional
+        Gets the wall seconds of ``tables`` (reading the store, writing the tables),
+        ``figures`` and ``report`` added to it.
 
     Returns
     -------
@@ -486,6 +501,15 @@ def export(out, *, figures: bool = True) -> list[FsPath]:
     out = FsPath(out)
     if out.suffix == ".sqlite":
         out = out.parent
+    clock = {} if timings is None else timings
+    t0 = time.perf_counter()
+
+    def lap(name):
+        nonlocal t0
+        t1 = time.perf_counter()
+        clock[name] = clock.get(name, 0.0) + t1 - t0
+        t0 = t1
+
     t = load_tables(out)
     files: list[FsPath] = []
     t.results.to_csv(out / "results.csv", index=False)
@@ -510,11 +534,14 @@ def export(out, *, figures: bool = True) -> list[FsPath]:
     for stale in [*out.glob("fig_*.png"), *out.glob("history_*.csv")]:
         if stale not in files:      # figures of an earlier export that no longer apply
             stale.unlink()
+    lap("tables")
     figs = _figures(t, out) if figures else []
     files += figs
+    lap("figures")
     report = out / "report.md"
     report.write_text(_report(t, figs, hist_files), encoding="utf-8")
     files.append(report)
+    lap("report")
     return files
 
 

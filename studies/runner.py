@@ -8,6 +8,11 @@ the others:
 * ``backend="serial"``: one after the other in this process (for debugging);
 * ``backend="local"`` (default): on a :class:`distributed.LocalCluster` started
   for the run (worker processes, one thread each, no dashboard) and closed after;
+* ``backend="auto"`` (the command line's default): ``"local"`` when the designs to
+  compute are enough to repay starting a cluster, ``"serial"`` otherwise
+  (:func:`choose_backend`: at least :data:`AUTO_MIN_DESIGNS` designs, or
+  :data:`AUTO_MIN_WORKSPACE_DESIGNS` that ask for workspace metrics, and at least two
+  workers); ``run.json`` records the choice and its reason;
 * ``backend=ADDRESS`` (``"tcp://host:8786"``): on the running Dask scheduler at
   that address (its workers need the same flexkin installed; the warm-up worker
   plugin ``flexkin-warm`` stays registered there, so workers that join later are
@@ -56,11 +61,12 @@ from pathlib import Path as FsPath
 from ..errors import FlexkinError, InputError, InputTypeError
 
 __all__ = ["StudyAborted", "evaluate_task", "evaluate_chunk", "chunk_sizes", "run_study",
-           "warm_worker", "worker_threads", "BACKENDS", "CHUNK_MAX", "THREAD_VARS"]
+           "warm_worker", "worker_threads", "choose_backend", "BACKENDS", "CHUNK_MAX",
+           "THREAD_VARS", "AUTO_MIN_DESIGNS", "AUTO_MIN_WORKSPACE_DESIGNS"]
 
 logger = logging.getLogger(__name__)
 
-BACKENDS = ("local", "serial")
+BACKENDS = ("local", "serial", "auto")
 ON_ERROR = ("continue", "abort")
 RUN_JSON = "run.json"
 
@@ -121,15 +127,64 @@ def evaluate_task(design, settings, evaluate=None) -> dict:
 
 def _check_backend(backend) -> str:
     if not isinstance(backend, str) or not backend.strip():
-        raise InputError(f"`backend` must be 'local', 'serial' or a Dask scheduler address "
-                         f"(e.g. 'tcp://127.0.0.1:8786'), got {backend!r}")
+        raise InputError(f"`backend` must be 'local', 'serial', 'auto' or a Dask scheduler "
+                         f"address (e.g. 'tcp://127.0.0.1:8786'), got {backend!r}")
     b = backend.strip()
     if b in BACKENDS:
         return b
     if "://" in b or ":" in b:
         return b
-    raise InputError(f"`backend` must be 'local', 'serial' or a Dask scheduler address "
-                     f"(e.g. 'tcp://127.0.0.1:8786'), got {backend!r}")
+    raise InputError(f"`backend` must be 'local', 'serial', 'auto' or a Dask scheduler "
+                     f"address (e.g. 'tcp://127.0.0.1:8786'), got {backend!r}")
+
+
+AUTO_MIN_DESIGNS = 8
+"""``backend="auto"`` starts a local cluster from this many designs to compute. Starting
+and closing a 2-worker cluster costs some 2.7 s on a quiet 2-core machine (1.9 s start,
+0.8 s close; ``docs/benchmarks.md``) and the workers' CPU per evaluation is 1.15x the
+serial one, while an evaluation of per-row metrics (a diagram and its metrics) takes
+some 0.85 s: two workers only win beyond about 7 such designs."""
+
+AUTO_MIN_WORKSPACE_DESIGNS = 2
+"""``backend="auto"`` starts a local cluster from this many designs to compute when they
+ask for workspace metrics (``per_row=False`` in :data:`design.evaluation.METRICS`: tens
+of seconds each), against which the cluster's start-up is small."""
+
+
+def choose_backend(designs, n_workers: int) -> tuple[str, str]:
+    """The backend ``"auto"`` runs ``designs`` (those still to compute) on.
+
+    Parameters
+    ----------
+    designs : sequence of Design
+        The designs to compute (a design with a ``requested`` attribute -- the metric
+        names it asks for -- counts as a workspace design when one of them is a workspace
+        metric).
+    n_workers : int
+        The workers a local cluster would have.
+
+    Returns
+    -------
+    (str, str)
+        ``("local" | "serial", reason)``, the reason in words (for ``run.json``).
+    """
+    n = len(designs)
+    if n_workers < 2:
+        return "serial", f"{n_workers} worker: a cluster would add its start-up and gain nothing"
+    heavy = 0
+    if n:
+        from ..design.evaluation import METRICS
+        heavy = sum(1 for d in designs
+                    if any(m in METRICS and not METRICS[m].per_row
+                           for m in getattr(d, "requested", ()) or ()))
+    if heavy >= AUTO_MIN_WORKSPACE_DESIGNS:
+        return "local", (f"{heavy} designs with workspace metrics to compute (a cluster from "
+                         f"{AUTO_MIN_WORKSPACE_DESIGNS})")
+    if n >= AUTO_MIN_DESIGNS:
+        return "local", f"{n} designs to compute (a cluster from {AUTO_MIN_DESIGNS})"
+    return "serial", (f"{n} designs to compute, fewer than {AUTO_MIN_DESIGNS} (and fewer than "
+                      f"{AUTO_MIN_WORKSPACE_DESIGNS} with workspace metrics): starting a "
+                      f"cluster would cost more than it saves")
 
 
 def _json_safe(v):
@@ -180,7 +235,7 @@ def _write_json(file: FsPath, obj: dict) -> None:
 def run_study(study, out, *, backend: str = "local", n_workers: int = 2,
               progress: bool = True, on_error: str = "continue", retry_failed: bool = False,
               allowed_failures: int = 3, export: bool = True, evaluate=None,
-              key=None, chunk_size: int | None = None) -> dict:
+              key=None, chunk_size: int | None = None, before_serial=None) -> dict:
     """Run ``study`` into the directory ``out``; returns the run summary (``run.json``).
 
     Parameters
@@ -192,8 +247,9 @@ def run_study(study, out, *, backend: str = "local", n_workers: int = 2,
         The study directory (created if needed): ``store.sqlite``, ``run.json``
         and, with ``export``, the tables, figures and ``report.md``.
     backend : str, default "local"
-        ``"local"`` (a LocalCluster of ``n_workers`` processes), ``"serial"``, or
-        the address of a running Dask scheduler.
+        ``"local"`` (a LocalCluster of ``n_workers`` processes), ``"serial"``,
+        ``"auto"`` (one of those two, by :func:`choose_backend` on the designs left to
+        compute), or the address of a running Dask scheduler.
     n_workers : int, default 2
         Worker processes of the local cluster, an integer in [1, 64] (one thread
         each); ignored by the other backends.
@@ -217,6 +273,10 @@ def run_study(study, out, *, backend: str = "local", n_workers: int = 2,
         (:func:`chunk_sizes`: guided self-scheduling, at most :data:`CHUNK_MAX`
         designs, single designs at the end). Each design's result is stored as soon
         as it is finished, whatever the chunk; ignored serially.
+    before_serial : callable, optional
+        Called once with no argument before the first evaluation in this process (a
+        serial run, or ``"auto"`` choosing serial), e.g. to load the compiled kernels
+        with a notice.
     evaluate, key : callable, optional
         ``evaluate(design, settings) -> DesignResult`` and ``key(design, settings)
         -> str`` (default: :func:`~flexkin.design.evaluation.evaluate_design` and
@@ -231,12 +291,18 @@ def run_study(study, out, *, backend: str = "local", n_workers: int = 2,
         (``computed + from_store == rows``), ``failed`` (rows failed, computed
         now or stored), ``seconds`` (wall time), ``evaluation_seconds`` (sum of
         the computed evaluations' times; ``evaluation_cpu_seconds`` their CPU
-        times), ``store_seconds`` (time spent writing
+        times), ``phases_s`` (wall time of ``prepare``: keys and store look-up,
+        ``startup``, ``evaluate``: from the first evaluation to the last result stored,
+        ``shutdown``, ``refine``), ``store_seconds`` (time spent writing
         the store), ``startup_seconds`` (Dask: starting or reaching the cluster
         and loading the evaluator and its compiled kernels in every worker; 0
         serial), ``shutdown_seconds`` (Dask: closing the client and the cluster),
-        ``tasks`` (Dask tasks submitted), ``workers`` (Dask: per worker at the start,
-        :func:`worker_threads`: its threads and thread-count variables), ``backend``, ``n_workers``, ``study``, ``source_sha256``,
+        ``tasks`` (Dask tasks submitted, resubmissions after a lost worker included),
+        ``chunk_size`` (as given; None: automatic), ``chunks`` (Dask: the designs of
+        each task as first submitted, :func:`chunk_sizes`; None serially), ``workers``
+        (Dask: per worker at the start, :func:`worker_threads`: its threads and thread-count variables), ``backend`` (the backend run: ``"auto"`` is resolved),
+        ``backend_requested``, ``backend_reason`` (why ``"auto"`` chose it; None
+        otherwise), ``n_workers``, ``study``, ``source_sha256``,
         ``flexkin_version``, ``started``, ``ended``, ``status``, ``failures``
         (key and first error line of each failed row), ``angle_factors`` (the
         factors whose values are angles, in radians in the tables).
@@ -298,6 +364,9 @@ def run_study(study, out, *, backend: str = "local", n_workers: int = 2,
                 if k not in stored or (retry_failed and stored[k]["status"] == "failed")]
         n_from_store = len(unique) - len(todo)
         failed_keys = {k for k, v in stored.items() if v["status"] == "failed" and k not in todo}
+        requested, reason = backend, None
+        if backend == "auto":
+            backend, reason = choose_backend([unique[k] for k in todo], n_workers)
         run_id = store.begin_run(study=study.name, source=study.source, backend=backend,
                                  n_workers=n_workers if backend == "local" else None)
         summary = {
@@ -306,8 +375,8 @@ def run_study(study, out, *, backend: str = "local", n_workers: int = 2,
             "from_store": n_from_store, "failed": len(failed_keys), "seconds": 0.0,
             "evaluation_seconds": 0.0, "evaluation_cpu_seconds": 0.0,
             "store_seconds": 0.0, "startup_seconds": 0.0, "shutdown_seconds": 0.0,
-            "tasks": None, "workers": None,
-            "backend": backend,
+            "tasks": None, "chunk_size": chunk_size, "chunks": None, "workers": None,
+            "backend": backend, "backend_requested": requested, "backend_reason": reason,
             "n_workers": n_workers if backend == "local" else (1 if backend == "serial"
                                                                else None),
             "flexkin_version": version(), "started": store.runs()[-1]["started"],
@@ -343,11 +412,20 @@ def run_study(study, out, *, backend: str = "local", n_workers: int = 2,
                                        f"(on_error='abort'): {first}", k)
 
         status = "interrupted"
+        phases = summary["phases_s"] = {"prepare": time.perf_counter() - t0, "kernels": 0.0,
+                                        "startup": 0.0, "evaluate": 0.0, "shutdown": 0.0,
+                                        "refine": 0.0}
         try:
             if todo:
+                te = time.perf_counter()
                 if backend == "serial":
+                    if before_serial is not None:
+                        before_serial()
+                        phases["kernels"] = time.perf_counter() - te
+                        te = time.perf_counter()
                     for k in todo:
                         record(k, evaluate_task(unique[k], settings, evaluate))
+                    phases["evaluate"] = time.perf_counter() - te
                 else:
                     startup = {}
                     try:
@@ -359,11 +437,18 @@ def run_study(study, out, *, backend: str = "local", n_workers: int = 2,
                         summary["startup_seconds"] = startup.get("seconds")
                         summary["shutdown_seconds"] = startup.get("shutdown_seconds")
                         summary["tasks"] = startup.get("tasks")
+                        summary["chunks"] = startup.get("chunks")
                         summary["workers"] = startup.get("workers")
+                        phases["startup"] = startup.get("seconds") or 0.0
+                        phases["shutdown"] = startup.get("shutdown_seconds") or 0.0
+                        phases["evaluate"] = (time.perf_counter() - te - phases["startup"]
+                                              - phases["shutdown"])
             if getattr(study, "refine", None) is not None:
                 from .refine import refine_study
+                tr = time.perf_counter()
                 summary["refine"] = refine_study(study, store, evaluate=evaluate)
                 _write_json(out / "refine.json", summary["refine"])
+                phases["refine"] = time.perf_counter() - tr
             status = "done"
         except StudyAborted:
             status = "aborted"
@@ -535,7 +620,7 @@ def _run_dask(backend, n_workers, allowed_failures, todo, unique, settings, eval
               record, startup, warm=True, chunk_size=None) -> int | None:
     """Compute ``todo`` on Dask, calling ``record(key, result)`` as each finishes;
     ``startup`` gets ``seconds`` (starting or reaching the cluster and warming its
-    workers), ``shutdown_seconds``, ``tasks`` (Dask tasks submitted, resubmissions
+    workers), ``shutdown_seconds``, ``chunks`` (the task sizes first submitted), ``tasks`` (Dask tasks submitted, resubmissions
     included) and ``workers`` (:func:`worker_threads` of each worker at the start).
 
     The designs go out in chunks (:func:`chunk_sizes`); every design's result comes
@@ -612,7 +697,8 @@ def _run_dask(backend, n_workers, allowed_failures, todo, unique, settings, eval
             startup["seconds"] = time.perf_counter() - t_start
             items = [(k, unique[k]) for k in todo]
             i = 0
-            for size in chunk_sizes(len(items), n_used or n_workers, chunk_size):
+            startup["chunks"] = chunk_sizes(len(items), n_used or n_workers, chunk_size)
+            for size in startup["chunks"]:
                 submit(items[i:i + size])
                 i += size
             while futures:

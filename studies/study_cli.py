@@ -2,7 +2,10 @@
 
 ``flexkin study [FILE] --out DIR`` loads a study (a TOML file, or the name of a
 bundled study; none: the bundled default), evaluates every design of it --
-on a local Dask cluster by default, ``--scheduler ADDRESS`` for a running one,
+by default on a local Dask cluster when the study is large enough to repay
+starting one and in this process otherwise
+(:func:`~flexkin.studies.runner.choose_backend`), ``--workers N`` on a local
+cluster whatever the size, ``--scheduler ADDRESS`` on a running one,
 ``--serial`` in this process -- into ``DIR/store.sqlite`` and writes
 ``DIR/run.json``, the tables (``results.csv``, ``.parquet``, ``.md``, ``.tex``;
 ``ranking.*``), the figures and ``DIR/report.md``. Run again on the same
@@ -44,9 +47,15 @@ FILE: a study TOML file, or the name of a bundled study
 ({bundled});
 omitted: the bundled '{default}'.
 
-backends: a local Dask cluster of --workers processes (default); --scheduler
-tcp://HOST:PORT for a running Dask scheduler (its workers need the same flexkin);
---serial: one evaluation after the other in this process (debugging).
+backends: by default a local Dask cluster of one worker process per core when
+the study is large enough to repay starting it -- at least {auto_min} designs to
+compute, or {auto_ws} that ask for workspace metrics -- and this process
+otherwise (run.json: backend, backend_reason); --workers N: a local cluster of N
+processes whatever the size; --scheduler tcp://HOST:PORT for a running Dask
+scheduler (its workers need the same flexkin); --serial: one evaluation after
+the other in this process.
+--chunk-size N: designs per Dask task (default automatic; run.json records
+chunk_size and the task sizes, chunks).
 
 resuming: every evaluation is stored in DIR/store.sqlite as it finishes; run the
 same command again after a crash or a kill and only the missing rows are computed
@@ -65,6 +74,9 @@ exit codes: 0 success, 1 the computation failed, 2 bad input, 130 interrupted.
 
 # the name of studies.spec.DEFAULT_STUDY, for the help text only (a test checks it)
 HELP_DEFAULT_STUDY = "quickstart"
+# runner.AUTO_MIN_DESIGNS and AUTO_MIN_WORKSPACE_DESIGNS, for the help text only (--help
+# imports no more than it needs; a test checks they agree)
+HELP_AUTO_MIN = (8, 2)
 
 
 def _default_workers() -> int:
@@ -88,7 +100,8 @@ def add_study_parsers(sub) -> None:
                     "DIR/store.sqlite as it finishes, and write DIR/run.json, the tables\n"
                     "(results.csv/.parquet/.md/.tex, ranking.*), the figures and\n"
                     "DIR/report.md.",
-        epilog=STUDY_EPILOG.format(bundled=bundled, default=default),
+        epilog=STUDY_EPILOG.format(bundled=bundled, default=default,
+                                   auto_min=HELP_AUTO_MIN[0], auto_ws=HELP_AUTO_MIN[1]),
         formatter_class=argparse.RawDescriptionHelpFormatter)
     s.add_argument("file", metavar="FILE", nargs="?", default=None,
                    help=f"study TOML file or bundled study name (default: {default})")
@@ -102,8 +115,14 @@ def add_study_parsers(sub) -> None:
     g.add_argument("--serial", action="store_true",
                    help="evaluate in this process, one design after the other (default: off)")
     s.add_argument("--workers", metavar="N", default=None,
-                   help=f"worker processes of the local cluster, an integer in [1, 64] "
-                        f"(default: one per core, here {_default_workers()})")
+                   help=f"run on a local cluster of N worker processes, an integer in "
+                        f"[1, 64] (default: one per core, here {_default_workers()}, and "
+                        f"only for a study large enough, see 'backends' below)")
+    s.add_argument("--chunk-size", metavar="N", default=None, dest="chunk_size",
+                   help="designs per Dask task, an integer in [1, 1000]; each design is "
+                        "stored as soon as it is finished, whatever the chunk (default: "
+                        "automatic, large chunks first and single designs at the end; not "
+                        "with --serial)")
     s.add_argument("--on-error", choices=("continue", "abort"), default="continue",
                    dest="on_error",
                    help="after a failed evaluation (stored as failed with its error): go on "
@@ -174,6 +193,7 @@ def _print_files(files, out) -> None:
 def cmd_study(args, argv) -> int:
     from .runner import StudyAborted, run_study
 
+    timings = getattr(args, "timings", None) or _cli.Timings()
     workers = _default_workers() if args.workers is None else \
         _cli.parse_int(args.workers, "--workers", lo=1, hi=64)
     if args.scheduler is not None:
@@ -183,23 +203,35 @@ def cmd_study(args, argv) -> int:
                                   f"tcp://127.0.0.1:8786, got {args.scheduler!r}")
         backend = address
     else:
-        backend = "serial" if args.serial else "local"
-    study = _load(args.file)
+        backend = "serial" if args.serial else "local" if args.workers is not None else "auto"
+    chunk_size = None
+    if args.chunk_size is not None:
+        if args.serial:
+            raise _cli.UsageError("--chunk-size applies to the Dask backends (a local cluster "
+                                  "or --scheduler), not to --serial")
+        chunk_size = _cli.parse_int(args.chunk_size, "--chunk-size", lo=1, hi=1000)
+    with timings.phase("load"):
+        study = _load(args.file)
     out_text = args.out if args.out is not None else os.path.join("out", study.name)
     out, created = _cli.prepare_output_dir(out_text)
     args.created_dirs = created
-    if backend == "serial":
-        _cli.load_kernels(_cli._notifier(args, f"{_cli.PROG} study"))
     progress = not args.quiet and hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
     try:
-        summary = run_study(study, out, backend=backend, n_workers=workers,
-                            progress=progress, on_error=args.on_error,
-                            retry_failed=args.retry_failed, export=False)
+        with timings.phase("run"):
+            summary = run_study(
+                study, out, backend=backend, n_workers=workers, progress=progress,
+                on_error=args.on_error, retry_failed=args.retry_failed, export=False,
+                chunk_size=chunk_size, before_serial=lambda: _cli.load_kernels(
+                    _cli._notifier(args, f"{_cli.PROG} study")))
     except StudyAborted as e:
         raise _cli.ComputationError(f"{e}; the finished evaluations are stored in "
                                     f"{str(out / 'store.sqlite')!r}") from None
-    optimised = _optimise(study, out, progress=progress, on_error=args.on_error) if getattr(study, "optimise", None) is not None else None
-    files = _export(out, args.png)
+    optimised = None
+    if getattr(study, "optimise", None) is not None:
+        with timings.phase("optimise"):
+            optimised = _optimise(study, out, progress=progress, on_error=args.on_error)
+    files = _export(out, args.png, timings)
+    _record_timings(out, timings)
     print(f"{_cli.PROG} {_cli.version()}: study {study.name}")
     print(f"designs  {summary['designs']} ({summary['rows']} distinct evaluations): computed "
           f"{summary['computed']}, from the store {summary['from_store']}, failed "
@@ -211,7 +243,8 @@ def cmd_study(args, argv) -> int:
         print(f"results  {n_rows} rows (design x actuation choice x path)")
     print(f"backend  {summary['backend']}"
           + (f", {summary['n_workers']} workers" if summary.get("n_workers") and
-             summary["backend"] != "serial" else ""))
+             summary["backend"] != "serial" else "")
+          + (f" (auto: {summary['backend_reason']})" if summary.get("backend_reason") else ""))
     print(f"time     {summary['seconds']:.2f} s")
     if optimised is not None:
         for line in optimised:
@@ -275,11 +308,31 @@ def _choice_label(choice) -> str:
         return repr(choice)
 
 
-def _export(out, figures: bool):
+def _record_timings(out, timings) -> None:
+    """Add the command's phases to ``DIR/run.json`` as ``timings_s``: ``load`` (the
+    study file and the evaluator's imports), ``run`` (:func:`~studies.runner.run_study`,
+    split in run.json's ``phases_s``), ``optimise``, ``tables``, ``figures``, ``report``
+    and ``total`` (from the start of the command line's ``main``; the interpreter's
+    start and the command line's own imports come before it)."""
+    import json
+
+    from .runner import RUN_JSON, _write_json
+
+    file = out / RUN_JSON
+    try:
+        doc = json.loads(file.read_text(encoding="utf-8"))
+        doc["timings_s"] = timings.as_dict()
+        _write_json(file, doc)
+    except (OSError, ValueError) as e:
+        raise _cli.ComputationError(f"cannot update {str(file)!r}: {e}") from None
+
+
+def _export(out, figures: bool, timings=None):
     from .export import export
 
     try:
-        return export(out, figures=figures)
+        return export(out, figures=figures,
+                      timings=None if timings is None else timings.phases)
     except OSError as e:
         raise _cli.ComputationError(f"cannot write the report into {str(out)!r}: "
                                     f"{e.strerror or e}") from None

@@ -139,6 +139,38 @@ def test_dask_cluster_with_a_worker_killed_gives_the_serial_table(study_file, re
         assert (out / name).read_bytes() == (ref / name).read_bytes(), name
 
 
+def test_chunk_size_sets_the_tasks_and_is_recorded(study_file, ref, tmp_path):
+    """``--chunk-size 12`` on a one-worker cluster: the 36 designs go out as 3 tasks of 12,
+    run.json records the option and the task sizes, and the table is the serial one."""
+    from distributed import Client, LocalCluster
+
+    out = tmp_path / "chunks"
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster, Client(cluster):
+        assert _study([study_file, "--scheduler", cluster.scheduler_address,
+                       "--chunk-size", "12", "--out", out]) == 0
+    run = json.loads((out / "run.json").read_text())
+    assert (run["chunk_size"], run["chunks"], run["tasks"]) == (12, [12, 12, 12], 3)
+    assert (run["computed"], run["failed"]) == (N, 0)
+    assert (out / "results.csv").read_bytes() == (ref / "results.csv").read_bytes()
+    ser = json.loads((ref / "run.json").read_text())
+    assert (ser["chunk_size"], ser["chunks"]) == (None, None)     # serial: no tasks
+
+
+def test_help_documents_chunk_size_and_the_automatic_backend(capsys):
+    from flexkin.studies import runner
+    from flexkin.studies.study_cli import HELP_AUTO_MIN
+
+    assert HELP_AUTO_MIN == (runner.AUTO_MIN_DESIGNS, runner.AUTO_MIN_WORKSPACE_DESIGNS)
+    assert main(["study", "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert (f"at least {HELP_AUTO_MIN[0]} designs to compute, or {HELP_AUTO_MIN[1]} that ask "
+            f"for workspace metrics") in text
+    assert "--workers N: a local cluster of N processes whatever the size" in text
+    assert "--chunk-size N designs per Dask task, an integer in [1, 1000]" in text
+    assert "run.json records chunk_size and the task sizes, chunks" in text
+
+
 @pytest.mark.slow  # some 20 s: a cluster of fresh worker processes (also run in the tests
 # of the runner on a study double, and by the test above through --scheduler)
 def test_local_cluster_backend_gives_the_serial_table(study_file, ref, tmp_path):
@@ -156,6 +188,10 @@ def test_local_cluster_backend_gives_the_serial_table(study_file, ref, tmp_path)
     (["STUDY", "--serial", "--scheduler", "tcp://h:1"], "not allowed with argument"),
     (["STUDY", "--scheduler", "nowhere"], "--scheduler must be a Dask scheduler address"),
     (["STUDY", "--on-error", "ignore"], "invalid choice: 'ignore'"),
+    (["STUDY", "--chunk-size", "0"], r"--chunk-size must be an integer in \[1, 1000\], got 0"),
+    (["STUDY", "--chunk-size", "1e3"],
+     r"--chunk-size must be an integer in \[1, 1000\], got '1e3'"),
+    (["STUDY", "--serial", "--chunk-size", "2"], "--chunk-size applies to the Dask backends"),
     (["BAD"], r"unknown key `study.colour` \(allowed in `study`: name, model"),
     (["BAD_METRIC"], r"`study.metrics.*'speed'.*amplification"),
 ])
@@ -271,11 +307,11 @@ def test_optimise_block_runs_on_the_store_and_replays(tmp_path, capsys):
     assert "COBYLA: minimise `amplification` over w subject to feasible >= 1." in report
 
 
-# some 15-30 s (a fresh local cluster): not slow-marked, the README's quick start is tested
-# in the default run
+# some 10-30 s: not slow-marked, the README's quick start is tested in the default run
 def test_main_job_runs_the_bundled_default_study(tmp_path):
     """The README's main job: ``flexkin study --out DIR`` (the console script, the bundled
-    default study, a local cluster) writes the store, the tables, the report and figures."""
+    default study of 3 designs: serial, the automatic backend's choice below 8 designs)
+    writes the store, the tables, the report and figures, and records its timings."""
     import shutil
 
     from flexkin.studies.spec import BUNDLED, DEFAULT_STUDY, load_study
@@ -288,7 +324,14 @@ def test_main_job_runs_the_bundled_default_study(tmp_path):
     assert f"study {DEFAULT_STUDY}" in proc.stdout
     run = json.loads((out / "run.json").read_text())
     n = len(load_study(BUNDLED[DEFAULT_STUDY]).designs())
-    assert (run["backend"], run["rows"], run["computed"], run["failed"]) == ("local", n, n, 0)
+    assert (run["backend"], run["rows"], run["computed"], run["failed"]) == ("serial", n, n, 0)
+    assert run["backend_requested"] == "auto" and f"{n} designs to compute" in \
+        run["backend_reason"]
+    t, ph = run["timings_s"], run["phases_s"]
+    assert {"load", "run", "tables", "figures", "report", "total"} <= set(t)
+    assert sum(ph.values()) <= run["seconds"] * (1 + 1e-9) and run["seconds"] <= t["run"]
+    assert t["load"] + t["run"] + t["tables"] + t["figures"] + t["report"] <= t["total"]
+    assert run["evaluation_seconds"] <= ph["evaluate"] * (1 + 1e-9) + 1e-9
     for name in ("store.sqlite", "results.csv", "results.parquet", "results.md",
                  "results.tex", "ranking.csv", "ranking.md", "ranking.tex", "report.md"):
         assert (out / name).stat().st_size > 0, name

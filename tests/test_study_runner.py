@@ -13,7 +13,8 @@ import pytest
 
 import _study_doubles as D
 from flexkin.errors import InputError
-from flexkin.studies.runner import (CHUNK_MAX, THREAD_VARS, StudyAborted, chunk_sizes,
+from flexkin.studies.runner import (AUTO_MIN_DESIGNS, AUTO_MIN_WORKSPACE_DESIGNS, CHUNK_MAX,
+                                     THREAD_VARS, StudyAborted, choose_backend, chunk_sizes,
                                      run_study)
 from flexkin.studies.store import Store
 
@@ -115,7 +116,8 @@ def test_ctrl_c_keeps_the_stored_rows_and_records_the_run(tmp_path):
 
 
 @pytest.mark.parametrize("kw, match", [
-    ({"backend": "cluster"}, "`backend` must be 'local', 'serial' or a Dask scheduler"),
+    ({"backend": "cluster"}, "`backend` must be 'local', 'serial', 'auto' or a Dask "
+                             "scheduler"),
     ({"n_workers": 0}, r"`n_workers` must be an integer in \[1, 64\], got 0"),
     ({"on_error": "ignore"}, "`on_error` must be one of continue, abort, got 'ignore'"),
 ])
@@ -132,6 +134,7 @@ def test_local_cluster_gives_the_serial_table(tmp_path):
     assert (s["computed"], s["failed"], s["n_workers"]) == (6, 1, 2)
     # chunks of 2, 1, 1, 1, 1 (guided: ceil(6/4), ceil(4/4), ...): 5 tasks for 6 designs
     assert s["tasks"] == len(chunk_sizes(6, 2)) == 5
+    assert (s["chunk_size"], s["chunks"]) == (None, [2, 1, 1, 1, 1])
     # every worker runs one thread, with the thread-count variables at 1
     assert len(s["workers"]) == 2
     for w in s["workers"]:
@@ -253,5 +256,48 @@ def test_a_chunk_stores_each_design_as_it_finishes(tmp_path):
         time.sleep(0.05)
     t.join(120)
     assert result["tasks"] == 1 and result["computed"] == 4
+    assert (result["chunk_size"], result["chunks"]) == (4, [4])
     assert {1, 2, 3} <= seen, seen          # rows 1, 2 and 3 stored before the chunk ended
     assert _table(out) == _expected(xs)
+
+
+class _Asks:
+    """A design asking for the metrics ``requested`` (as Design.requested)."""
+
+    def __init__(self, *metrics):
+        self.requested = metrics
+
+
+@pytest.mark.parametrize("designs, workers, backend", [
+    ([_Asks("amplification")] * (AUTO_MIN_DESIGNS - 1), 2, "serial"),
+    ([_Asks("amplification")] * AUTO_MIN_DESIGNS, 2, "local"),
+    ([_Asks("amplification")] * 100, 1, "serial"),          # one worker: nothing to gain
+    ([_Asks("workspace_volume")] * (AUTO_MIN_WORKSPACE_DESIGNS - 1), 2, "serial"),
+    ([_Asks("amplification", "lower_part_share")] * AUTO_MIN_WORKSPACE_DESIGNS, 2, "local"),
+    ([], 2, "serial"),
+    ([D.Design(1.0)] * AUTO_MIN_DESIGNS, 4, "local"),        # no `requested`: per-row cost
+])
+def test_auto_backend_starts_a_cluster_only_for_a_study_that_repays_it(designs, workers,
+                                                                       backend):
+    got, reason = choose_backend(designs, workers)
+    assert got == backend and reason
+    assert (str(len(designs)) if workers >= 2 else "1 worker") in reason
+
+
+def test_auto_backend_runs_a_small_study_serially_and_says_why(tmp_path):
+    calls = []
+    s = _run(D.Study((1.0, 2.0, 3.0)), tmp_path / "auto", backend="auto",
+             before_serial=lambda: calls.append(1))
+    assert (s["backend"], s["backend_requested"], s["computed"]) == ("serial", "auto", 3)
+    assert "3 designs to compute, fewer than 8" in s["backend_reason"]
+    assert calls == [1]                                     # the kernels hook, once
+    assert set(s["phases_s"]) == {"prepare", "kernels", "startup", "evaluate", "shutdown",
+                                  "refine"}
+    assert s["phases_s"]["startup"] == 0.0 and s["phases_s"]["evaluate"] <= s["seconds"]
+    assert _table(tmp_path / "auto") == _expected((1.0, 2.0, 3.0))
+    # explicit backends record no reason; nothing to compute: no hook
+    again = _run(D.Study((1.0, 2.0, 3.0)), tmp_path / "auto", backend="auto",
+                 before_serial=lambda: calls.append(2))
+    assert again["computed"] == 0 and calls == [1]
+    ser = _run(D.Study((1.0,)), tmp_path / "ser")
+    assert (ser["backend_requested"], ser["backend_reason"]) == ("serial", None)
