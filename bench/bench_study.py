@@ -33,7 +33,7 @@ the free cores.
 
 Run from the repository root (a warm numba cache; the first run compiles)::
 
-    python bench/bench_study.py [--n 16] [--workers 2] [--repeats 3] [--no-write]
+    python bench/bench_study.py [--n 16[,64]] [--workers 2] [--repeats 3] [--no-write]
 
 Writes its table into ``docs/benchmarks.md`` between its markers (appended
 the first time). Nothing here asserts on time.
@@ -145,9 +145,21 @@ def _median(xs):
     return xs[m] if len(xs) % 2 else 0.5 * (xs[m - 1] + xs[m])
 
 
+def _sizes(text: str) -> list[int]:
+    try:
+        sizes = [int(x) for x in str(text).split(",") if x.strip()]
+    except ValueError:
+        raise SystemExit(f"--n must be integers separated by commas, got {text!r}") from None
+    if not sizes or min(sizes) < 2:
+        raise SystemExit(f"--n must be integers >= 2, got {text!r}")
+    return sizes
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--n", type=int, default=16, help="levels of alpha (default 16)")
+    ap.add_argument("--n", default="16",
+                    help="levels of alpha, or several study sizes separated by commas, all "
+                         "measured in the same run (default 16; e.g. 16,64)")
     ap.add_argument("--workers", type=int, default=2, help="workers (default 2)")
     ap.add_argument("--repeats", type=int, default=3, help="repeats (default 3)")
     ap.add_argument("--store-reps", type=int, default=200,
@@ -157,109 +169,119 @@ def main(argv=None) -> int:
 
     import math
     W = args.workers
-    study = load_study(STUDY.format(lo=math.radians(40.0), hi=math.radians(90.0), n=args.n))
-    designs = list(study.designs())
+    sizes = _sizes(args.n)
+    studies = {n: load_study(STUDY.format(lo=math.radians(40.0), hi=math.radians(90.0), n=n))
+               for n in sizes}
     kinds = ["serial", "dask", "dask1", "pool"]
-    runs = {k: [] for k in kinds}
+    runs = {n: {k: [] for k in kinds} for n in sizes}
+    ref_csv = {}
     loads = []
+    got = None
     warm_worker()
     with tempfile.TemporaryDirectory() as tmp:
-        ref_csv = None
         for rep in range(args.repeats):
-            loads.append(_load())
-            order = kinds[rep % len(kinds):] + kinds[:rep % len(kinds)]
-            for kind in order:
-                if kind == "pool":
-                    r = _pool_run(designs, study.settings, W)
-                else:
-                    out = Path(tmp) / f"{kind}{rep}"
-                    kw = {"serial": dict(backend="serial"),
-                          "dask": dict(backend="local", n_workers=W),
-                          "dask1": dict(backend="local", n_workers=W, chunk_size=1)}[kind]
-                    r = run_study(study, out, progress=False, export=True, **kw)
-                    csv = (out / "results.csv").read_bytes()
-                    if ref_csv is None:
-                        ref_csv = csv
-                    if csv != ref_csv:
-                        print(f"results.csv of {kind} differs from the first run's",
-                              file=sys.stderr)
+            for n in sizes:
+                study = studies[n]
+                designs = list(study.designs())
+                loads.append(_load())
+                order = kinds[rep % len(kinds):] + kinds[:rep % len(kinds)]
+                for kind in order:
+                    if kind == "pool":
+                        r = _pool_run(designs, study.settings, W)
+                    else:
+                        out = Path(tmp) / f"{kind}{rep}_{n}"
+                        kw = {"serial": dict(backend="serial"),
+                              "dask": dict(backend="local", n_workers=W),
+                              "dask1": dict(backend="local", n_workers=W, chunk_size=1)}[kind]
+                        r = run_study(study, out, progress=False, export=True, **kw)
+                        csv = (out / "results.csv").read_bytes()
+                        ref_csv.setdefault(n, csv)
+                        if csv != ref_csv[n]:
+                            print(f"results.csv of {kind} (n = {n}) differs from the first "
+                                  f"run's", file=sys.stderr)
+                            return 1
+                        if r["computed"] != r["rows"]:
+                            print(f"unexpected run: {json.dumps(r)}", file=sys.stderr)
+                            return 1
+                        if got is None and kind == "serial":
+                            with Store(out) as st:
+                                got = st.get(st.plan()[0]["key"])
+                    r["startup_seconds"] = r.get("startup_seconds") or 0.0
+                    r["shutdown_seconds"] = r.get("shutdown_seconds") or 0.0
+                    if r["failed"]:
+                        print(f"{kind}: {r['failed']} failed evaluations", file=sys.stderr)
                         return 1
-                    if r["computed"] != r["rows"]:
-                        print(f"unexpected run: {json.dumps(r)}", file=sys.stderr)
-                        return 1
-                    if kind == "serial" and rep == 0:
-                        with Store(out) as st:
-                            got = st.get(st.plan()[0]["key"])
-                r["startup_seconds"] = r.get("startup_seconds") or 0.0
-                r["shutdown_seconds"] = r.get("shutdown_seconds") or 0.0
-                if r["failed"]:
-                    print(f"{kind}: {r['failed']} failed evaluations", file=sys.stderr)
-                    return 1
-                runs[kind].append(r)
-                print(f"repeat {rep} {kind:6s} {r['seconds']:7.2f} s (start-up "
-                      f"{r['startup_seconds']:.2f}, shutdown {r['shutdown_seconds']:.2f}) "
-                      f"load {_load():.2f}", file=sys.stderr, flush=True)
+                    runs[n][kind].append(r)
+                    print(f"repeat {rep} n {n:3d} {kind:6s} {r['seconds']:7.2f} s (start-up "
+                          f"{r['startup_seconds']:.2f}, shutdown {r['shutdown_seconds']:.2f}) "
+                          f"load {_load():.2f}", file=sys.stderr, flush=True)
         micro = _store_micro(got["result"], got["design"], args.store_reps)
     loads.append(_load())
-    n = len(designs)
-    ser_t = [r["seconds"] for r in runs["serial"]]
 
-    def line(label, kind, warm=False):
+    def eff(n, kind, warm):
+        ser_t = [r["seconds"] for r in runs[n]["serial"]]
         ts = []
-        for r in runs[kind]:
+        for r in runs[n][kind]:
             t = r["seconds"]
             if warm:
                 t = r.get("warm_seconds") or (t - r["startup_seconds"] - r["shutdown_seconds"])
             ts.append(t)
-        effs = [s / (W * t) for s, t in zip(ser_t, ts)]
-        sp = [s / t for s, t in zip(ser_t, ts)]
-        return (f"| {label} | {_median(ts):.2f} | {_median(sp):.2f} | "
-                f"{100 * _median(effs):.0f} % ({100 * min(effs):.0f}-{100 * max(effs):.0f}) |")
+        effs = [a / (W * t) for a, t in zip(ser_t, ts)]
+        return _median(ts), _median([a / t for a, t in zip(ser_t, ts)]), effs
 
-    def cpu(kind):
-        return sum(r["evaluation_cpu_seconds"] for r in runs[kind]) / (n * len(runs[kind]))
+    def pct(effs):
+        return (f"{100 * _median(effs):.0f} % ({100 * min(effs):.0f}-{100 * max(effs):.0f})")
 
-    st = {k: _median([r["startup_seconds"] for r in runs[k]]) for k in ("dask", "dask1", "pool")}
-    sd = {k: _median([r["shutdown_seconds"] for r in runs[k]]) for k in ("dask", "dask1", "pool")}
-    tasks = runs["dask"][0].get("tasks")
-    wk = runs["dask"][0].get("workers") or []
+    def cpu(n, kind):
+        rs = runs[n][kind]
+        return sum(r["evaluation_cpu_seconds"] for r in rs) / (n * len(rs))
+
+    labels = {"dask": "Dask local cluster, chunks", "dask1": "Dask local cluster, 1 design "
+              "per task", "pool": f"mp.Pool({W}), spawned"}
+    rows = []
+    for n in sizes:
+        ser = _median([r["seconds"] for r in runs[n]["serial"]])
+        rows.append(f"| {n} | serial (this process, warm) | {ser:.2f} | 1.00 | - | - | "
+                    f"{cpu(n, 'serial'):.3f} |")
+        for kind in ("dask", "dask1", "pool"):
+            t, sp, e_gross = eff(n, kind, False)
+            _, _, e_net = eff(n, kind, True)
+            st = _median([r["startup_seconds"] for r in runs[n][kind]])
+            sd = _median([r["shutdown_seconds"] for r in runs[n][kind]])
+            extra = (f", {runs[n][kind][0].get('tasks')} tasks" if kind != "pool" else "")
+            rows.append(f"| {n} | {labels[kind]}{extra} (start {st:.2f} s, stop {sd:.2f} s) | "
+                        f"{t:.2f} | {sp:.2f} | {pct(e_gross)} | {pct(e_net)} | "
+                        f"{cpu(n, kind):.3f} ({cpu(n, kind) / cpu(n, 'serial'):.2f}x) |")
+    first = sizes[0]
+    wk = runs[first]["dask"][0].get("workers") or []
     env = sorted({f"{v}={w['env'][v]}" for w in wk for v in w["env"]})
-    mean_eval = sum(r["evaluation_seconds"] for r in runs["serial"]) / (n * len(runs["serial"]))
-    put_ser = sum(r["store_seconds"] for r in runs["serial"]) / (n * len(runs["serial"]))
+    ser_runs = [r for n in sizes for r in runs[n]["serial"]]
+    n_ser = sum(r["computed"] for r in ser_runs)
+    mean_eval = sum(r["evaluation_seconds"] for r in ser_runs) / n_ser
+    put_ser = sum(r["store_seconds"] for r in ser_runs) / n_ser
     lines = [
         BEGIN,
         f"## Studies: serial, a local Dask cluster and a process pool (issue 9, "
         f"{time.strftime('%d %b %Y %H:%M UTC', time.gmtime())})",
         "",
         f"`python bench/bench_study.py --n {args.n} --workers {W} --repeats {args.repeats}`: "
-        f"the 3-US (R = 10) on the vertical path, all 8 actuation choices, {n} levels of "
-        f"alpha in [40, 90] deg, default metrics; every backend {args.repeats} times in one "
-        f"process, rotating order, fresh study directories, tables written. "
+        f"the 3-US (R = 10) on the vertical path, all 8 actuation choices, "
+        f"{' and '.join(str(n) for n in sizes)} levels of alpha in [40, 90] deg, default "
+        f"metrics; every backend {args.repeats} times per size in one process, rotating "
+        f"order, fresh study directories, tables written. "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
-        f"{platform.python_version()}; 1-minute load average before each repeat and at the "
-        f"end: {', '.join(f'{x:.1f}' for x in loads)} (a shared machine: the efficiency "
-        f"depends on the free cores). Medians over the repeats (range in brackets); "
-        f"efficiency = T_serial / ({W} x T), each repeat against its own serial run.",
+        f"{platform.python_version()}; 1-minute load average before each (repeat, size) and "
+        f"at the end: {', '.join(f'{x:.1f}' for x in loads)} (a shared machine: the "
+        f"efficiency depends on the free cores). Medians over the repeats (range in "
+        f"brackets); efficiency = T_serial / ({W} x T), each repeat against its own serial "
+        f"run; gross: start and stop of the cluster or pool included; net: without them.",
         "",
-        "| backend | wall time (s) | speed-up | parallel efficiency |",
-        "|---|---|---|---|",
-        f"| serial (this process, warm) | {_median(ser_t):.2f} | 1.00 | - |",
-        line(f"Dask local cluster, {W} workers, chunks ({tasks} tasks), start and stop "
-             f"included", "dask"),
-        line(f"the same without start-up ({st['dask']:.2f} s) and shutdown "
-             f"({sd['dask']:.2f} s)", "dask", warm=True),
-        line(f"Dask local cluster, {W} workers, 1 design per task ({n} tasks), start and "
-             f"stop included", "dask1"),
-        line(f"the same without start-up ({st['dask1']:.2f} s) and shutdown "
-             f"({sd['dask1']:.2f} s)", "dask1", warm=True),
-        line(f"mp.Pool({W}), spawned, start and close included", "pool"),
-        line(f"mp.Pool({W}) without start-up ({st['pool']:.2f} s) and close "
-             f"({sd['pool']:.2f} s)", "pool", warm=True),
+        "| designs | backend | wall time (s) | speed-up | efficiency, gross | efficiency, net "
+        "| CPU per evaluation (s) |",
+        "|---|---|---|---|---|---|---|",
+        *rows,
         "",
-        f"CPU time per evaluation (the evaluating thread): serial {cpu('serial'):.3f} s; "
-        f"Dask chunks {cpu('dask'):.3f} s ({cpu('dask') / cpu('serial'):.2f}x); Dask 1 per "
-        f"task {cpu('dask1'):.3f} s ({cpu('dask1') / cpu('serial'):.2f}x); mp.Pool "
-        f"{cpu('pool'):.3f} s ({cpu('pool') / cpu('serial'):.2f}x). Dask workers: "
+        f"CPU per evaluation: the evaluating thread's, against the serial one. Dask workers: "
         f"{len(wk)}, {', '.join(str(w['nthreads']) for w in wk)} thread(s) each, "
         f"{', '.join(env)}, numba threads "
         f"{', '.join(str(w['numba_threads']) for w in wk)}.",
@@ -274,8 +296,9 @@ def main(argv=None) -> int:
         f"| `put` + `get` of the same result, {args.store_reps} times | "
         f"{1e3 * micro:.2f} ms | {micro / mean_eval:.1e} |",
         "",
-        f"`results.csv` ({len(ref_csv.splitlines()) - 1} table rows for {n} evaluations) "
-        f"byte-identical across the serial and Dask runs.",
+        "`results.csv` byte-identical across the serial and Dask runs of each size ("
+        + ", ".join(f"{len(ref_csv[n].splitlines()) - 1} table rows for {n} evaluations"
+                    for n in sizes) + ").",
         END,
     ]
     block = "\n".join(lines)

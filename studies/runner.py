@@ -486,9 +486,18 @@ def _failures(store, keys) -> list[dict]:
 
 
 def warm_worker() -> None:
-    """Import the evaluator and load the compiled kernels in a worker (run on every
-    worker before its first task, so that the start-up is timed apart)."""
-    from ..design import evaluation  # noqa: F401
+    """Import the evaluator and what its first evaluation imports, and load the compiled
+    kernels, in a worker (run on every worker before its first task, so that the start-up
+    is timed apart and the first evaluation costs what the others do).
+
+    Without pandas here (the metrics' tables: :func:`design.metrics.evaluate` builds a
+    DataFrame), a worker's first evaluation imported it (with pyarrow): 2.05 s CPU against
+    1.23 s for the same design evaluated again in the same process (15 Dec 2026, a loaded
+    machine), most of the difference in imports."""
+    import pandas  # noqa: F401
+    import scipy.optimize  # noqa: F401
+
+    from ..design import evaluation, metrics  # noqa: F401
     from .cli import load_kernels
     load_kernels(lambda message: None)
 

@@ -301,3 +301,20 @@ def test_auto_backend_runs_a_small_study_serially_and_says_why(tmp_path):
     assert again["computed"] == 0 and calls == [1]
     ser = _run(D.Study((1.0,)), tmp_path / "ser")
     assert (ser["backend_requested"], ser["backend_reason"]) == ("serial", None)
+
+
+def test_warm_worker_imports_what_the_first_evaluation_needs():
+    """A worker warmed by the plugin does not pay pandas' import (the metrics' tables) in
+    its first evaluation: warm_worker imports it with the evaluator (a fresh process)."""
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "from flexkin.studies.runner import warm_worker\n"
+            "warm_worker()\n"
+            "print(*(m in sys.modules for m in ('pandas', 'scipy.optimize', "
+            "'flexkin.design.metrics', 'flexkin.design.evaluation')))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["True"] * 4, proc.stdout
