@@ -292,15 +292,16 @@ def run_study(study, out, *, backend: str = "local", n_workers: int = 2,
         now or stored), ``seconds`` (wall time), ``evaluation_seconds`` (sum of
         the computed evaluations' times; ``evaluation_cpu_seconds`` their CPU
         times), ``phases_s`` (wall time of ``prepare``: keys and store look-up,
-        ``startup``, ``evaluate``: from the first evaluation to the last result stored,
-        ``shutdown``, ``refine``), ``store_seconds`` (time spent writing
+        ``kernels``: ``before_serial``, ``startup``, ``evaluate``: from the first
+        evaluation to the last result stored, ``shutdown``, ``refine``), ``store_seconds`` (time spent writing
         the store), ``startup_seconds`` (Dask: starting or reaching the cluster
         and loading the evaluator and its compiled kernels in every worker; 0
         serial), ``shutdown_seconds`` (Dask: closing the client and the cluster),
         ``tasks`` (Dask tasks submitted, resubmissions after a lost worker included),
         ``chunk_size`` (as given; None: automatic), ``chunks`` (Dask: the designs of
         each task as first submitted, :func:`chunk_sizes`; None serially), ``workers``
-        (Dask: per worker at the start, :func:`worker_threads`: its threads and thread-count variables), ``backend`` (the backend run: ``"auto"`` is resolved),
+        (Dask: per worker at the start, :func:`worker_threads`: its threads and
+        thread-count variables), ``backend`` (the backend run: ``"auto"`` is resolved),
         ``backend_requested``, ``backend_reason`` (why ``"auto"`` chose it; None
         otherwise), ``n_workers``, ``study``, ``source_sha256``,
         ``flexkin_version``, ``started``, ``ended``, ``status``, ``failures``
